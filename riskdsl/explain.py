@@ -328,6 +328,10 @@ def _antecedent_text(a: ir.Antecedent, step: ir.FisStep, names: list[str], top: 
         term = step.inputs[a.input].terms[a.term].ident.name
         hedges = "".join(f"{h} " for h in a.hedges)
         return f"{names[a.input]} is {'not ' if a.negated else ''}{hedges}{term}"
+    if isinstance(a, ir.IsOut):
+        out = step.outputs[a.output]
+        hedges = "".join(f"{h} " for h in a.hedges)
+        return f"{out.key.split('.', 1)[-1]} is {'not ' if a.negated else ''}{hedges}{out.terms[a.term].ident.name}"
     if isinstance(a, ir.Always):
         return "always"
     if isinstance(a, ir.NotA):

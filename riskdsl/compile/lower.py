@@ -531,6 +531,10 @@ def ante_text(a: ir.Antecedent, step: ir.FisStep) -> str:
         inp = step.inputs[a.input]
         hedges = "".join(f"{h} " for h in a.hedges)
         return f"{input_label(inp.key)} is {'not ' * a.negated}{hedges}{inp.terms[a.term].ident.name}"
+    if isinstance(a, ir.IsOut):
+        out = step.outputs[a.output]
+        hedges = "".join(f"{h} " for h in a.hedges)
+        return f"{input_label(out.key)} is {'not ' * a.negated}{hedges}{out.terms[a.term].ident.name}"
     if isinstance(a, ir.Always):
         return "always"
     if isinstance(a, ir.NotA):
@@ -577,8 +581,25 @@ def expr_node(e: ir.Expr, ref: Callable[[str], Node]) -> Node:
             return fold("min", (fold("max", (args[0], args[1])), args[2]))
         if e.fn in ("min", "max") and len(args) == 1:
             return args[0]
+        if e.fn in _COMPARE:
+            return _compare(e.fn, *args)
         return fold(e.fn, args)
     raise TypeError(f"unresolved expression {e!r}")  # the checker resolves every name
+
+
+_COMPARE = {"lt": "<", "le": "<=", "gt": ">", "ge": ">=", "eq": "==", "neq": "!="}
+
+
+def _compare(fn: str, a: Node, b: Node) -> Node:
+    """``lt(a, b)`` ... ``neq(a, b)``: 1 where the comparison holds, 0 where it does not, NaN
+    where a side is NaN (an IEEE comparison would give 0 or 1 there and hide the NaN). Only
+    ordered comparisons are selected on: a pair holding none of <, ==, > is unordered (NaN)."""
+    one, zero, nan = Const(1.0), Const(0.0), Const(math.nan)
+    if fn in ("eq", "neq"):
+        yes, no = (one, zero) if fn == "eq" else (zero, one)
+        return _sel(a, "==", b, yes, _sel(a, "<", b, no, _sel(a, ">", b, no, nan)))
+    inverse = {"<": ">=", "<=": ">", ">": "<=", ">=": "<"}[_COMPARE[fn]]
+    return _sel(a, _COMPARE[fn], b, one, _sel(a, inverse, b, zero, nan))
 
 
 # --------------------------------------------------------------------------- memberships
@@ -891,16 +912,19 @@ class _Lowerer:
         return m
 
     def strength(self, a: ir.Antecedent, step: ir.FisStep, mu: Mapping[tuple[int, int], Node],
-                 binds: list[Bind]) -> Node:
-        if isinstance(a, ir.IsIdx):
-            m = self.hedged(mu[(a.input, a.term)], a.hedges, binds, f"h_{step.name}", f"{where(a.span)}: hedged")
+                 binds: list[Bind], chain: Mapping[tuple[int, int], Node]) -> Node:
+        """A condition's degree; ``mu``: the memberships (input, term) -> node; ``chain``: the
+        degrees the rules so far gave output terms (output, term) -> node (0 where none did)."""
+        if isinstance(a, ir.IsIdx | ir.IsOut):
+            m0 = mu[(a.input, a.term)] if isinstance(a, ir.IsIdx) else chain.get((a.output, a.term), Const(0.0))
+            m = self.hedged(m0, a.hedges, binds, f"h_{step.name}", f"{where(a.span)}: hedged")
             return fold("sub", (Const(1.0), m)) if a.negated else m
         if isinstance(a, ir.Always):
             return Const(1.0)
         if isinstance(a, ir.NotA):
-            return fold("sub", (Const(1.0), self.strength(a.arg, step, mu, binds)))
-        left = self.strength(a.left, step, mu, binds)  # type: ignore[union-attr]
-        right = self.strength(a.right, step, mu, binds)  # type: ignore[union-attr]
+            return fold("sub", (Const(1.0), self.strength(a.arg, step, mu, binds, chain)))
+        left = self.strength(a.left, step, mu, binds, chain)  # type: ignore[union-attr]
+        right = self.strength(a.right, step, mu, binds, chain)  # type: ignore[union-attr]
         is_and = isinstance(a, ir.AndA)
         norm = step.and_op if is_and else step.or_op
         if norm in ("min", "prod", "max", "sum"):  # each side read once
@@ -989,10 +1013,16 @@ class _Lowerer:
         # statements apart, so that a Takagi-Sugeno block with every rule active accumulates
         # each one right after it (its temporaries then die early).
         texts, degrees, per_rule = [], [], []
+        # FuzzyLite's chaining: a condition on an output's term reads the degrees the rules
+        # before it gave that term (after their consequents' hedges), joined by the output's
+        # aggregation (Tsukamoto's: added); only under General activation (checked).
+        chained = ir.chained_terms(step)
+        join = step.aggregation if step.defuzz in ir.MAMDANI else "sum"
+        chain: dict[tuple[int, int], Node] = {}
         for n, r in enumerate(step.rules, 1):
             rb: list[Bind] = []
             per_rule.append(rb)
-            degree = self.strength(r.antecedent, step, mu, rb)
+            degree = self.strength(r.antecedent, step, mu, rb, chain)
             cons = [f"{input_label(step.outputs[k].key)} = {expr_text(v)}" for k, v in r.consequents]
             cons += [f"{input_label(step.outputs[k].key)} is {' '.join(h)}{' ' * bool(h)}"
                      f"{step.outputs[k].terms[j].ident.name}" for k, j, h in r.fuzzy]
@@ -1008,6 +1038,13 @@ class _Lowerer:
                 degrees.append(self.bind(rb, f"w_{step.name}_{n}", fold("mul", (degree, Const(r.weight))), text))
             else:
                 degrees.append(self.named(rb, f"w_{step.name}_{n}", degree, text, f"{step.name}#{n}"))
+            for k, j, hedges in r.fuzzy:
+                if (k, j) in chained:
+                    term = f"{input_label(step.outputs[k].key)} is {step.outputs[k].terms[j].ident.name}"
+                    d = self.name(rb, f"h_{step.name}_{n}", self.hedged(degrees[-1], hedges, rb, f"h_{step.name}_{n}",
+                                                                        f"{text}: hedged degree"), f"{text}: hedged degree")
+                    chain[(k, j)] = d if (k, j) not in chain else self.bind(
+                        rb, f"g_{step.name}", snorm(join, chain[(k, j)], d), f"{text}: degree of {term} so far")
         takes: list[Node] | None = None
         if step.activation.kind == "general":
             ws = degrees
@@ -1044,17 +1081,24 @@ class _Lowerer:
     def sugeno(self, step: ir.FisStep, ws: list[Ref | Const], takes: list[Node] | None, per_rule: list[list[Bind]],
                binds: list[Bind]) -> None:
         """Takagi-Sugeno outputs: the weighted average (or sum) of the rules' values
-        (``per_rule``: each rule's statements not yet emitted)."""
+        (``per_rule``: each rule's statements not yet emitted). Rule by rule, each rule's values
+        accumulated right after its degree; output by output when a value reads an output
+        declared before its own (FuzzyLite's order: it defuzzifies the outputs in turn)."""
         nums, dens = [], []
-        for k, out in enumerate(step.outputs):
+        for out in step.outputs:
             nums.append(self.names(f"num_{out.key}"))
             dens.append(self.names(f"den_{out.key}"))
-            what = f"{where(out.span)}: output {out.key}"
+
+        def start(k: int) -> None:
+            what = f"{where(step.outputs[k].span)}: output {step.outputs[k].key}"
             binds.append(Bind("acc", nums[k], Const(0.0), f"{what}: sum of strength * value"))
             binds.append(Bind("acc", dens[k], Const(0.0), f"{what}: sum of strengths"))
-        for n, (r, w0) in enumerate(zip(step.rules, ws), 1):
-            binds.extend(per_rule[n - 1])
+
+        def accumulate(n: int, only: int | None) -> None:
+            r, w0 = step.rules[n - 1], ws[n - 1]
             for c, (k, value) in enumerate(r.consequents):
+                if only is not None and k != only:
+                    continue
                 w: Node = w0
                 hedges = r.hedges[c] if r.hedges else ()
                 if hedges:  # FuzzyLite hedges the degree this consequent is weighted with
@@ -1070,7 +1114,9 @@ class _Lowerer:
                 # CasADi, as numpy's 0.0 + x is x): the same operations in every backend.
                 binds.append(Bind("set", nums[k], Op("add", (num, fold("mul", (w, v)))), where(r.span)))
                 binds.append(Bind("set", dens[k], Op("add", (den, w)), where(r.span)))
-        for k, out in enumerate(step.outputs):
+
+        def finish(k: int) -> None:
+            out = step.outputs[k]
             num, den = Ref(nums[k]), Ref(dens[k])
             if step.defuzz == "wtaver":
                 y: Node = Op("wtaver", (num, den), (out.default,))
@@ -1084,6 +1130,24 @@ class _Lowerer:
                 isinstance(v, ir.Num) and out.lo <= v.value <= out.hi
                 for r in step.rules for j, v in r.consequents if j == k)
             self.output(binds, out, y, how, not inside)
+
+        keys = {out.key for out in step.outputs}
+        if any(x.key in keys for r in step.rules for _, v in r.consequents for x in ir.expr_vars(v)):
+            for rb in per_rule:
+                binds.extend(rb)
+            for k in range(len(step.outputs)):
+                start(k)
+                for n in range(1, len(step.rules) + 1):
+                    accumulate(n, k)
+                finish(k)
+            return
+        for k in range(len(step.outputs)):
+            start(k)
+        for n in range(1, len(step.rules) + 1):
+            binds.extend(per_rule[n - 1])
+            accumulate(n, None)
+        for k in range(len(step.outputs)):
+            finish(k)
 
     def grouped(self, step: ir.FisStep, k: int, ws: list[Ref | Const], takes: list[Node] | None, texts: list[str],
                 binds: list[Bind]) -> list[tuple[int, Node, Node | None]]:
@@ -1149,8 +1213,12 @@ class _Lowerer:
             tables, degrees = [], []
             for j, d, _ in self.grouped(step, k, ws, takes, texts, binds):
                 mf = out.terms[j].mf
-                t = np.broadcast_to(np.asarray(eval_node(membership_node(mf.kind, mf.params, y_ref, out.lo, out.hi,
-                                                                         height=mf.height), {"$y": ys}), dtype=float), ys.shape)
+                if mf.expr is not None:  # fn(EXPR): FuzzyLite's Function, its value as it is
+                    node = expr_node(mf.expr, lambda key: y_ref)
+                    node = node if mf.height == 1.0 else Op("mul", (Const(mf.height), node))
+                else:
+                    node = membership_node(mf.kind, mf.params, y_ref, out.lo, out.hi, height=mf.height)
+                t = np.broadcast_to(np.asarray(eval_node(node, {"$y": ys}), dtype=float), ys.shape)
                 if sparse:
                     # Subnormal values (a Gaussian's far tail) are flushed to 0: they change no
                     # sum a defuzzifier forms by a bit, and arithmetic on them is ~100x slower.

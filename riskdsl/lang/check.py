@@ -11,7 +11,7 @@ import difflib
 import errno
 import math
 import os
-from collections.abc import Callable, Collection, Iterable, Iterator, Mapping
+from collections.abc import Callable, Collection, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 import numpy as np
@@ -40,7 +40,10 @@ FUNCTIONS: dict[str, int | None] = {
     # elementary functions (FuzzyLite's Function terms have them): radians, IEEE results
     "log10": 1, "sin": 1, "cos": 1, "tan": 1, "asin": 1, "acos": 1, "atan": 1, "sinh": 1, "cosh": 1, "tanh": 1,
     "floor": 1, "ceil": 1, "atan2": 2, "pow": 2, "fmod": 2,
+    # comparisons, 1 or 0 (FuzzyLite's Function terms have them), NaN when either side is NaN
+    "lt": 2, "le": 2, "gt": 2, "ge": 2, "eq": 2, "neq": 2,
 }
+COMPARISONS = {"lt": "<", "le": "<=", "gt": ">", "ge": ">=", "eq": "==", "neq": "!="}
 AGGREGATES = ("mean", "max", "min")
 
 DEFAULT_SIGNAL_RANGE = (0.0, 10.0)
@@ -209,6 +212,9 @@ class _Checker:
             if expr.fn in membership.KINDS:
                 hint = (f"; a membership function is an output term of its own, with numbers as parameters "
                         f"('NAME = {expr.fn}(...)'), not part of an expression")
+            elif expr.fn == "fn":
+                hint = ("; a function term 'NAME = fn(EXPR)' is a term of a Mamdani output (defuzz = centroid, "
+                        "bisector, mom, som or lom), not part of an expression")
             self.error(expr.span, f"unknown function '{expr.fn}'{hint}")
             return ir.Num(math.nan, expr.span)
         arity = FUNCTIONS[expr.fn]
@@ -221,7 +227,7 @@ class _Checker:
         name = expr.ident.name
         if local is not None:
             if name in local:
-                return ir.Var(local[name], "input", expr.span)
+                return ir.Var(local[name], "output" if local[name] in self.outputs else "input", expr.span)
             if isinstance(self.decls.get(name), ir.ParamDecl):
                 return ir.Var(name, "param", expr.span)
             choices = list(local) + [n for n, d in self.decls.items() if isinstance(d, ir.ParamDecl)]
@@ -291,12 +297,14 @@ class _Checker:
                 self.error(t.ident.span, f"term '{t.ident.name}' of '{owner}' is already defined at {seen[t.ident.name].ident.span}")
             seen[t.ident.name] = t
             kind = membership.KINDS.get(t.mf.kind)
-            if kind is None:
+            if kind is None and t.mf.expr is None:
                 self.error(t.mf.span, f"unknown membership function '{t.mf.kind}'{did_you_mean(t.mf.kind, membership.KINDS)}")
                 continue
             if not 0.0 <= t.mf.height <= 1.0:
                 self.error(t.height_span or t.mf.span, f"height of term '{t.ident.name}' must be in [0, 1], "
                            f"got {t.mf.height:g}")
+            if kind is None:  # a function term: checked where it is resolved
+                continue
             arity = membership.arity_problem(kind, t.mf.kind, len(t.mf.params))
             if arity:
                 self.error(t.mf.span, arity)
@@ -462,16 +470,37 @@ class _Checker:
         return ir.Activation(kind, count, threshold, op) if ok else None  # type: ignore[arg-type]
 
     # -- rules
-    def antecedent(self, a: ir.Antecedent, inputs: tuple[ir.InputDecl, ...]) -> ir.Antecedent:
+    def antecedent(self, a: ir.Antecedent, inputs: tuple[ir.InputDecl, ...],
+                   outputs: Sequence[tuple[str, list[str] | None]] = (), general: bool = True) -> ir.Antecedent:
+        """``a`` resolved; ``outputs``: the block's (output, its membership terms or None for a
+        Takagi-Sugeno output), which a fis rule's condition may read (FuzzyLite's chaining)
+        under ``general`` activation."""
         if isinstance(a, ir.IsTerm):
             names = [i.ident.name for i in inputs]
-            if a.input.name not in names:
-                hint = did_you_mean(a.input.name, names) or (
+            out_names = [o for o, _ in outputs]
+            what = "input"
+            if a.input.name in names:
+                i = names.index(a.input.name)
+                terms = [t.ident.name for t in inputs[i].terms]
+            elif a.input.name in out_names:
+                i = out_names.index(a.input.name)
+                known = outputs[i][1]
+                if known is None:
+                    self.error(a.input.span, f"'{a.input.name}' is a Takagi-Sugeno output: a condition may read the "
+                               "degrees of a Mamdani or Tsukamoto output's terms (its values have none)")
+                    return ir.Always(a.span)
+                if not general:
+                    self.error(a.input.span, f"a condition on output '{a.input.name}' reads the degrees the rules "
+                               "before it gave its terms, which needs 'activation = general' (FuzzyLite's other "
+                               "methods compute every degree of a block before any rule concludes)")
+                    return ir.Always(a.span)
+                terms, what = known, "output"
+            else:
+                both = names + out_names
+                hint = did_you_mean(a.input.name, both) or (
                     f"; the block's inputs are {', '.join(names)}" if names else "; the block has no inputs")
                 self.error(a.input.span, f"unknown input '{a.input.name}'{hint}")
                 return ir.Always(a.span)
-            i = names.index(a.input.name)
-            terms = [t.ident.name for t in inputs[i].terms]
             ok = True
             for h in a.hedges:
                 if h.name == "any":
@@ -493,15 +522,17 @@ class _Checker:
                 hint = did_you_mean(a.term.name, terms)
                 if not hint and a.term.name in HEDGES:
                     hint = f": '{a.term.name}' is a hedge, and a hedge needs a term after it"
-                self.error(a.term.span, f"unknown term '{a.term.name}' of input '{a.input.name}'{hint}")
+                self.error(a.term.span, f"unknown term '{a.term.name}' of {what} '{a.input.name}'{hint}")
                 return ir.Always(a.span)
-            return ir.IsIdx(i, terms.index(a.term.name), a.negated, a.span, tuple(h.name for h in a.hedges))
+            hedges = tuple(h.name for h in a.hedges)
+            if what == "output":
+                return ir.IsOut(i, terms.index(a.term.name), a.negated, a.span, hedges)
+            return ir.IsIdx(i, terms.index(a.term.name), a.negated, a.span, hedges)
         if isinstance(a, ir.NotA):
-            return ir.NotA(self.antecedent(a.arg, inputs), a.span)
-        if isinstance(a, ir.AndA):
-            return ir.AndA(self.antecedent(a.left, inputs), self.antecedent(a.right, inputs), a.span)
-        if isinstance(a, ir.OrA):
-            return ir.OrA(self.antecedent(a.left, inputs), self.antecedent(a.right, inputs), a.span)
+            return ir.NotA(self.antecedent(a.arg, inputs, outputs, general), a.span)
+        if isinstance(a, ir.AndA | ir.OrA):
+            return type(a)(self.antecedent(a.left, inputs, outputs, general),
+                           self.antecedent(a.right, inputs, outputs, general), a.span)
         return a
 
     def check_weight(self, rule: ir.Rule) -> None:
@@ -545,6 +576,8 @@ class _Checker:
         out_mfs: list[list[str] | None] = []  # membership outputs: their term names
         skipped_terms: list[set[str]] = []
         first_kind: tuple[bool, ir.OutputDecl] | None = None  # (membership?, output) of the first output
+        earlier: dict[str, str] = {}  # the outputs declared so far: name -> key
+        pending = {o.ident.name for o in d.outputs} - set(local)
         for o in d.outputs:
             self.check_range(o.lo, o.hi, o.range_span or o.span, f"output '{o.ident.name}'")
             if (o.default is not None and not math.isnan(o.default) and o.lo < o.hi
@@ -576,7 +609,7 @@ class _Checker:
             default = o.lo if o.default is None else o.default
             if fuzzy:
                 mfs = self.output_memberships(o, name, defuzz, mamdani)
-                skipped |= {t.ident.name for t in o.terms if not _is_membership(t.value)}
+                skipped |= {t.ident.name for t in o.terms if t.ident.name not in {m.ident.name for m in mfs}}
                 outputs.append(ir.FisOutput(key, o.lo, o.hi, default, o.span, mfs, o.clip))
                 out_terms.append({})
                 out_mfs.append([t.ident.name for t in mfs])
@@ -595,7 +628,16 @@ class _Checker:
                                    f"'{t.value.fn}({', '.join(membership.KINDS[t.value.fn].params)})'")
                         terms[t.ident.name] = ir.Num(math.nan, t.value.span)
                         continue
-                    value = self.resolve(t.value, reads, local)
+                    # A value may read the outputs declared before its own (FuzzyLite defuzzifies
+                    # them in that order and reads their values of this evaluation); not later ones.
+                    later = next((n for n in _names(t.value) if n.ident.name in pending), None)
+                    if later is not None:
+                        own = later.ident.name == o.ident.name
+                        self.error(later.span, f"output '{o.ident.name}' reads {'itself' if own else 'output ' + repr(later.ident.name) + ', declared after it'}: a value may read the "
+                                   f"block's inputs, params and the outputs declared before its own")
+                        terms[t.ident.name] = ir.Num(math.nan, t.value.span)
+                        continue
+                    value = self.resolve(t.value, reads, {**local, **earlier})
                     if isinstance(value, ir.Num) and not o.lo <= value.value <= o.hi:
                         self.error(t.value.span, f"value {value.value:g} of term '{t.ident.name}' is outside the range "
                                    f"[{o.lo:g}, {o.hi:g}] of output '{o.ident.name}'")
@@ -606,13 +648,16 @@ class _Checker:
             self.units[key] = o.unit
             self.outputs.append(key)
             skipped_terms.append(skipped)
+            earlier[o.ident.name] = key
+            pending.discard(o.ident.name)
         if not d.outputs:
             self.error(d.ident.span, f"fis '{name}' has no outputs")
         out_names = [o.key.split(".", 1)[1] for o in outputs]
         rules: list[ir.FisRule] = []
         for r in d.rules:
             self.check_weight(r)
-            ante = self.antecedent(r.antecedent, d.inputs)
+            ante = self.antecedent(r.antecedent, d.inputs, list(zip(out_names, out_mfs)),
+                                   getattr(ops["activation"], "kind", "general") == "general")
             cons: list[tuple[int, ir.Expr]] = []
             fuzzy_cons: list[tuple[int, int, tuple[str, ...]]] = []
             cons_hedges: list[tuple[str, ...]] = []
@@ -656,6 +701,13 @@ class _Checker:
         and, for Tsukamoto, kinds without an inverse)."""
         out: list[ir.TermDecl] = []
         for t in o.terms:
+            if mamdani and isinstance(t.value, ir.Call) and t.value.fn == "fn":
+                fn = self.function_term(t.value, o)
+                if fn is not None:
+                    height = 1.0 if t.height is None else t.height
+                    out.append(ir.TermDecl(t.ident, ir.Membership("fn", (), t.value.span, height, fn), t.span,
+                                           t.height_span))
+                continue
             if not _is_membership(t.value):
                 if mamdani:  # in a Tsukamoto block, a mix is reported with the output
                     self.error(t.value.span, f"term '{t.ident.name}' of output '{o.ident.name}' must be a membership "
@@ -674,6 +726,22 @@ class _Checker:
             out.append(ir.TermDecl(t.ident, mf, t.span, t.height_span))
         self.check_terms(tuple(out), o.ident.name, o.lo, o.hi, o.ident.span, coverage=False)
         return tuple(out)
+
+    def function_term(self, call: ir.Call, o: ir.OutputDecl) -> ir.Expr | None:
+        """A Mamdani output's ``fn(EXPR)`` term (FuzzyLite's Function): EXPR resolved, reading
+        the output's own value (as ``Var("$y")``) and numbers; None when it is an error."""
+        if len(call.args) != 1:
+            self.error(call.span, f"'fn' takes one expression, the membership as a function of "
+                       f"'{o.ident.name}', got {len(call.args)} arguments")
+            return None
+        errors = sum(d.severity == "error" for d in self.diags)
+        expr = self.resolve(call.args[0], set(), {o.ident.name: "$y"})
+        other = next((v for v in ir.expr_vars(expr) if v.key != "$y"), None)
+        if other is not None:
+            self.error(other.span, f"a function term of output '{o.ident.name}' reads '{o.ident.name}' and numbers "
+                       f"only (it is tabulated on the output's range when the model is compiled), not '{other.key}'")
+            return None
+        return expr if sum(d.severity == "error" for d in self.diags) == errors else None
 
     def check_rules_present(self, rules: Iterable[ir.Rule], span: Span, what: str) -> None:
         if not list(rules):
@@ -904,12 +972,12 @@ class _Checker:
         if isinstance(e, ir.Call):
             if e.fn in ("abs", "time_mean", "time_max", "time_min"):
                 return self.unit_of(e.args[0], span)
-            if e.fn in ("min", "max", "clip"):
+            if e.fn in ("min", "max", "clip") or e.fn in COMPARISONS:
                 units = {u for u in (self.unit_of(a, span) for a in e.args) if u is not None}
                 if len(units) > 1:
                     self.error(e.span, f"'{e.fn}' of values in different units: {', '.join(sorted(units))}")
                     return None
-                return next(iter(units), None)
+                return None if e.fn in COMPARISONS else next(iter(units), None)
         return None
 
     def resolve_expect(self, d: ir.ExpectDecl) -> ir.ExpectDecl:
@@ -1203,6 +1271,20 @@ def check_context(model: ir.Model, available: Collection[str], context: str) -> 
             out.append(Diagnostic("error", f"constraint '{c.name}' reads {', '.join(missing)}, which {context} "
                                   "cannot compute", c.span))
     return out
+
+
+def _names(e: ir.Expr) -> Iterator[ir.Name]:
+    """The unresolved names ``e`` reads."""
+    if isinstance(e, ir.Name):
+        yield e
+    elif isinstance(e, ir.Neg):
+        yield from _names(e.arg)
+    elif isinstance(e, ir.BinOp):
+        yield from _names(e.left)
+        yield from _names(e.right)
+    elif isinstance(e, ir.Call):
+        for a in e.args:
+            yield from _names(a)
 
 
 def _is_membership(e: ir.Expr) -> bool:

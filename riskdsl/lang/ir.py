@@ -23,10 +23,10 @@ from riskdsl.lang.errors import Span
 __all__ = [
     "Activation", "AndA", "Always", "Antecedent", "Attr", "BinOp", "Call", "Cond", "Consequent", "Constraint", "ExpectDecl", "Expectation", "Expr", "FactorDecl",
     "FactorInfo", "FisDecl", "FisInput", "FisOutput", "FisRule", "FisStep", "Ident", "InputDecl",
-    "IsIdx", "IsTerm", "LetDecl", "LetStep", "MatrixDecl", "MatrixRow", "Membership", "Model", "Module",
+    "IsIdx", "IsOut", "IsTerm", "LetDecl", "LetStep", "MatrixDecl", "MatrixRow", "Membership", "Model", "Module",
     "Name", "Neg", "NotA", "Num", "ObjectiveDecl", "OrA", "OutputDecl", "OutTermDecl",
     "ParamDecl", "RequireDecl", "RiskDecl", "RiskStep", "Rule", "ScaleDecl", "Setting", "SignalDecl", "Span",
-    "Step", "TermDecl", "UseDecl", "Var", "expr_vars", "used_terms", "TNORMS", "SNORMS", "DEFUZZIFIERS", "MAMDANI",
+    "Step", "TermDecl", "UseDecl", "Var", "chained_terms", "expr_vars", "used_terms", "TNORMS", "SNORMS", "DEFUZZIFIERS", "MAMDANI",
 ]
 
 
@@ -104,12 +104,15 @@ Expr = Num | Name | Attr | Var | BinOp | Neg | Call
 
 @dataclass(frozen=True, slots=True)
 class Membership:
-    """A membership function ``kind(params...) [height H]``: ``height`` scales its degree."""
+    """A membership function ``kind(params...) [height H]``: ``height`` scales its degree.
+    Kind ``"fn"`` (a Mamdani output's ``fn(EXPR)``, FuzzyLite's Function term) has no params:
+    ``expr`` is its value, reading the output's value as ``Var("$y")`` and numbers only."""
 
     kind: str
     params: tuple[float, ...]
     span: Span
     height: float = 1.0
+    expr: Expr | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -396,7 +399,21 @@ Decl = (
     UseDecl | ScaleDecl | SignalDecl | ParamDecl | LetDecl | FisDecl | MatrixDecl | FactorDecl
     | RiskDecl | ObjectiveDecl | RequireDecl | ExpectDecl
 )
-Antecedent = IsTerm | IsIdx | NotA | AndA | OrA | Always
+@dataclass(frozen=True, slots=True)
+class IsOut:
+    """A resolved ``output is [not] [HEDGE...] term`` in a rule of the output's own block
+    (FuzzyLite's chaining): the degree the rules written before this one gave that term, after
+    their consequents' hedges, joined by the block's ``aggregation`` (Mamdani) or added
+    (Tsukamoto); 0 when none concludes it. Hedges and ``negated`` as in :class:`IsIdx`."""
+
+    output: int
+    term: int
+    negated: bool
+    span: Span
+    hedges: tuple[str, ...] = ()
+
+
+Antecedent = IsTerm | IsIdx | IsOut | NotA | AndA | OrA | Always
 
 
 @dataclass(frozen=True, slots=True)
@@ -443,7 +460,7 @@ class FisOutput:
 
 @dataclass(frozen=True, slots=True)
 class FisRule:
-    """A resolved rule: its antecedent uses :class:`IsIdx`; ``consequents`` are (output index,
+    """A resolved rule: its antecedent uses :class:`IsIdx` (and :class:`IsOut`); ``consequents`` are (output index,
     value) pairs whose values read only the block's inputs and params (Takagi-Sugeno);
     ``fuzzy`` are (output index, term index, hedges) triples (Mamdani and Tsukamoto: the
     output's membership term, its degree modified by the hedges, right to left). ``hedges``,
@@ -653,6 +670,24 @@ def expr_vars(e: Expr) -> Iterator[Var]:
     elif isinstance(e, Call):
         for a in e.args:
             yield from expr_vars(a)
+
+
+def chained_terms(step: FisStep) -> set[tuple[int, int]]:
+    """The (output, term) pairs the conditions of ``step``'s rules read (:class:`IsOut`)."""
+    out: set[tuple[int, int]] = set()
+
+    def walk(a: Antecedent) -> None:
+        if isinstance(a, IsOut):
+            out.add((a.output, a.term))
+        elif isinstance(a, NotA):
+            walk(a.arg)
+        elif isinstance(a, AndA | OrA):
+            walk(a.left)
+            walk(a.right)
+
+    for r in step.rules:
+        walk(r.antecedent)
+    return out
 
 
 def used_terms(step: FisStep) -> list[tuple[int, int]]:
