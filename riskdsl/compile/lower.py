@@ -878,6 +878,8 @@ class _Lowerer:
     keyed: list[tuple[str, Ref | Const]] = field(default_factory=list)
     sections: list[Section] = field(default_factory=list)
     ranges: dict[str, tuple[float, float]] = field(default_factory=dict)  # block output key -> its range
+    # The block being lowered, when its degrees can leave [0, 1]: 0, NaN where an input is NaN.
+    zero: Ref | None = None
 
     def ref(self, key: str) -> Node:
         return Ref(self.idents[key])
@@ -910,6 +912,18 @@ class _Lowerer:
         for h in reversed(hedges):
             m = hedge(h, self.name(binds, hint, m, comment))
         return m
+
+    def activated(self, d: Node, binds: list[Bind], hint: str, comment: str) -> Node:
+        """A rule's degree as it concludes a term: FuzzyLite's ``Activated.degree`` counts NaN
+        as 0, +inf as 1 and -inf as 0. Such degrees come from numbers only where degrees can
+        leave [0, 1] (``or = sum``, or a sum-joined chain, then a hedge or a norm of a degree
+        above 1), and only there is this done; a NaN input still makes it NaN (``zero``)."""
+        if self.zero is None or isinstance(d, Const) and math.isfinite(d.value):
+            return d
+        d = self.name(binds, hint, d, comment)
+        inf = Const(math.inf)
+        return _sel(d, "<=", inf, _sel(d, "<", inf, _sel(d, ">", Const(-math.inf), d, Const(0.0)), Const(1.0)),
+                    self.zero)
 
     def strength(self, a: ir.Antecedent, step: ir.FisStep, mu: Mapping[tuple[int, int], Node],
                  binds: list[Bind], chain: Mapping[tuple[int, int], Node]) -> Node:
@@ -1019,6 +1033,15 @@ class _Lowerer:
         chained = ir.chained_terms(step)
         join = step.aggregation if step.defuzz in ir.MAMDANI else "sum"
         chain: dict[tuple[int, int], Node] = {}
+        self.zero = None
+        if step.or_op == "sum" or chained and join == "sum":
+            # 0 * x is NaN where x is (numpy, C); CasADi folds 0 * x to 0, so carry says it too.
+            zero: Node = Const(0.0)
+            for x in xs:
+                zero = fold("add", (zero, Op("mul", (Const(0.0), x))))
+            for x in xs:
+                zero = Op("carry", (zero, x))
+            self.zero = self.bind(binds, f"zero_{step.name}", zero, f"{where(step.span)}: 0, NaN where an input is NaN")
         for n, r in enumerate(step.rules, 1):
             rb: list[Bind] = []
             per_rule.append(rb)
@@ -1041,8 +1064,9 @@ class _Lowerer:
             for k, j, hedges in r.fuzzy:
                 if (k, j) in chained:
                     term = f"{input_label(step.outputs[k].key)} is {step.outputs[k].terms[j].ident.name}"
-                    d = self.name(rb, f"h_{step.name}_{n}", self.hedged(degrees[-1], hedges, rb, f"h_{step.name}_{n}",
-                                                                        f"{text}: hedged degree"), f"{text}: hedged degree")
+                    d = self.hedged(degrees[-1], hedges, rb, f"h_{step.name}_{n}", f"{text}: hedged degree")
+                    d = self.name(rb, f"h_{step.name}_{n}", self.activated(d, rb, f"h_{step.name}_{n}", text),
+                                  f"{text}: degree of {term}")
                     chain[(k, j)] = d if (k, j) not in chain else self.bind(
                         rb, f"g_{step.name}", snorm(join, chain[(k, j)], d), f"{text}: degree of {term} so far")
         takes: list[Node] | None = None
@@ -1105,6 +1129,8 @@ class _Lowerer:
                     w = self.hedged(w0, hedges, binds, f"h_{step.name}_{n}", f"{where(r.span)}: hedged degree")
                     if takes is not None:
                         w = _sel(takes[n - 1], ">", Const(0.0), w, Const(0.0))
+                if hedges or self.zero is not None:
+                    w = self.activated(w, binds, f"w_{step.name}_{n}_{c + 1}", f"{where(r.span)}: hedged degree")
                     w = self.name(binds, f"w_{step.name}_{n}_{c + 1}", w, f"{where(r.span)}: hedged degree")
                 v = self.named(binds, f"c_{step.name}_{n}", self.expr(value),
                                f"{where(r.span)}: rule {n}'s value of {input_label(step.outputs[k].key)}",
@@ -1161,6 +1187,7 @@ class _Lowerer:
                     d = self.hedged(w, hedges, binds, f"h_{step.name}_{n}", f"{texts[n - 1]}: hedged degree")
                     if hedges and takes is not None:
                         d = _sel(takes[n - 1], ">", Const(0.0), d, Const(0.0))
+                    d = self.activated(d, binds, f"h_{step.name}_{n}", f"{texts[n - 1]}: hedged degree")
                     out.append((j, d, None if takes is None else takes[n - 1]))
         return out
 
@@ -1206,10 +1233,11 @@ class _Lowerer:
             # FuzzyLite's integration grid: the midpoints of `res` equal cells of the range.
             ys = grid(out.lo, out.hi, res)
             y_ref = Ref("$y")
-            # Degrees stay in [0, 1] unless `or = sum` adds them up; only then does every
-            # t-norm give 0 for a term value of 0 (bounded(2, 0) = 1, einstein(2, 0) = 0 / 0),
-            # so that the cells where a rule's term is 0 can be skipped.
-            sparse = step.or_op != "sum"
+            # Degrees stay in [0, 1] unless `or = sum` or a sum-joined chain adds them up (then
+            # `zero` is set); only within [0, 1] does every t-norm give 0 for a term value of 0
+            # (bounded(2, 0) = 1, einstein(2, 0) = 0 / 0), so that the cells where a rule's term
+            # is 0 can be skipped.
+            sparse = self.zero is None
             tables, degrees = [], []
             for j, d, _ in self.grouped(step, k, ws, takes, texts, binds):
                 mf = out.terms[j].mf

@@ -628,13 +628,21 @@ class _Checker:
                                    f"'{t.value.fn}({', '.join(membership.KINDS[t.value.fn].params)})'")
                         terms[t.ident.name] = ir.Num(math.nan, t.value.span)
                         continue
+                    if isinstance(t.value, ir.Call) and t.value.fn == "fn":
+                        self.error(t.value.span, f"a function term 'fn(EXPR)' is a term of a Mamdani output "
+                                   f"(defuzz = centroid, bisector, mom, som or lom), and fis '{name}' has "
+                                   f"defuzz = {defuzz}")
+                        terms[t.ident.name] = ir.Num(math.nan, t.value.span)
+                        continue
                     # A value may read the outputs declared before its own (FuzzyLite defuzzifies
                     # them in that order and reads their values of this evaluation); not later ones.
-                    later = next((n for n in _names(t.value) if n.ident.name in pending), None)
+                    later = next((n for n in _names(t.value) if isinstance(n, ir.Name) and n.ident.name in pending),
+                                 None)
                     if later is not None:
-                        own = later.ident.name == o.ident.name
-                        self.error(later.span, f"output '{o.ident.name}' reads {'itself' if own else 'output ' + repr(later.ident.name) + ', declared after it'}: a value may read the "
-                                   f"block's inputs, params and the outputs declared before its own")
+                        read = "itself" if later.ident.name == o.ident.name else \
+                            f"output '{later.ident.name}', declared after it"
+                        self.error(later.span, f"output '{o.ident.name}' reads {read}: a value may read the block's "
+                                   "inputs, params and the outputs declared before its own")
                         terms[t.ident.name] = ir.Num(math.nan, t.value.span)
                         continue
                     value = self.resolve(t.value, reads, {**local, **earlier})
@@ -734,13 +742,15 @@ class _Checker:
             self.error(call.span, f"'fn' takes one expression, the membership as a function of "
                        f"'{o.ident.name}', got {len(call.args)} arguments")
             return None
+        other = next((n for n in _names(call.args[0]) if isinstance(n, ir.Attr) or n.ident.name != o.ident.name),
+                     None)
+        if other is not None:
+            text = f"{other.block.name}.{other.field.name}" if isinstance(other, ir.Attr) else other.ident.name
+            self.error(other.span, f"a function term of output '{o.ident.name}' reads '{o.ident.name}' and numbers "
+                       f"only (it is tabulated on the output's range when the model is compiled), not '{text}'")
+            return None
         errors = sum(d.severity == "error" for d in self.diags)
         expr = self.resolve(call.args[0], set(), {o.ident.name: "$y"})
-        other = next((v for v in ir.expr_vars(expr) if v.key != "$y"), None)
-        if other is not None:
-            self.error(other.span, f"a function term of output '{o.ident.name}' reads '{o.ident.name}' and numbers "
-                       f"only (it is tabulated on the output's range when the model is compiled), not '{other.key}'")
-            return None
         return expr if sum(d.severity == "error" for d in self.diags) == errors else None
 
     def check_rules_present(self, rules: Iterable[ir.Rule], span: Span, what: str) -> None:
@@ -1273,9 +1283,9 @@ def check_context(model: ir.Model, available: Collection[str], context: str) -> 
     return out
 
 
-def _names(e: ir.Expr) -> Iterator[ir.Name]:
-    """The unresolved names ``e`` reads."""
-    if isinstance(e, ir.Name):
+def _names(e: ir.Expr) -> Iterator[ir.Name | ir.Attr]:
+    """The unresolved names (and ``block.output`` references) ``e`` reads."""
+    if isinstance(e, ir.Name | ir.Attr):
         yield e
     elif isinstance(e, ir.Neg):
         yield from _names(e.arg)
