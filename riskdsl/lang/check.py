@@ -592,7 +592,10 @@ class _Checker:
             skipped: set[str] = set()  # terms reported as of the wrong sort: no cascade of unknown terms
             if not mamdani:
                 odd = next((t for t, m in zip(o.terms, is_mf) if m != fuzzy), None)
-                if odd is not None:
+                if odd is not None and isinstance(odd.value, ir.Call) and odd.value.fn == "fn":
+                    self.fn_outside_mamdani(odd.value.span, name, defuzz)
+                    skipped = {t.ident.name for t, m in zip(o.terms, is_mf) if m != fuzzy}
+                elif odd is not None:
                     sorts = ("a membership function", "a value") if fuzzy else ("a value", "a membership function")
                     self.error(odd.value.span, f"output '{o.ident.name}' mixes values and membership terms: "
                                f"'{o.terms[0].ident.name}' is {sorts[0]} and '{odd.ident.name}' {sorts[1]}; an "
@@ -629,9 +632,7 @@ class _Checker:
                         terms[t.ident.name] = ir.Num(math.nan, t.value.span)
                         continue
                     if isinstance(t.value, ir.Call) and t.value.fn == "fn":
-                        self.error(t.value.span, f"a function term 'fn(EXPR)' is a term of a Mamdani output "
-                                   f"(defuzz = centroid, bisector, mom, som or lom), and fis '{name}' has "
-                                   f"defuzz = {defuzz}")
+                        self.fn_outside_mamdani(t.value.span, name, defuzz)
                         terms[t.ident.name] = ir.Num(math.nan, t.value.span)
                         continue
                     # A value may read the outputs declared before its own (FuzzyLite defuzzifies
@@ -734,6 +735,10 @@ class _Checker:
             out.append(ir.TermDecl(t.ident, mf, t.span, t.height_span))
         self.check_terms(tuple(out), o.ident.name, o.lo, o.hi, o.ident.span, coverage=False)
         return tuple(out)
+
+    def fn_outside_mamdani(self, span: Span, block: str, defuzz: str) -> None:
+        self.error(span, f"a function term 'fn(EXPR)' is a term of a Mamdani output (defuzz = centroid, bisector, "
+                   f"mom, som or lom), and fis '{block}' has defuzz = {defuzz}")
 
     def function_term(self, call: ir.Call, o: ir.OutputDecl) -> ir.Expr | None:
         """A Mamdani output's ``fn(EXPR)`` term (FuzzyLite's Function): EXPR resolved, reading
