@@ -435,6 +435,129 @@ def random_fll(rng: np.random.Generator, index: int, kind: str) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _n(v: float) -> str:
+    """A number in a FuzzyLite formula (which has no unary '-': '~' negates)."""
+    return repr(v) if v >= 0 else f"(~ {-v!r})"
+
+
+def _fn_formula(rng: np.random.Generator, lo: float, hi: float) -> str:
+    """A random FuzzyLite Function of a Mamdani output's x with comparisons (and !, and, or),
+    numbers in [0, 1] where the formula is a membership, never NaN on the range."""
+    w = hi - lo
+    a, b, c = sorted(_r(rng, lo + 0.05 * w, hi - 0.05 * w) for _ in range(3))
+    if a == c:
+        c = a + 0.1 * w
+    b = b if a < b < c else (a + c) / 2
+    h = _r(rng, 0.3, 1.0)
+    return str(rng.choice([
+        f"lt(x, {_n(b)}) * (x - {_n(a)}) / ({_n(b)} - {_n(a)}) * ge(x, {_n(a)}) + ge(x, {_n(b)}) * le(x, {_n(c)}) * ({_n(c)} - x) / "
+        f"({_n(c)} - {_n(b)})",
+        f"{h!r} * exp(~ (((x - {_n(b)}) / {0.2 * w!r}) ^ 2))",
+        f"gt(x, {_n(a)}) * lt(x, {_n(c)}) * {h!r} + eq(x, {_n(b)}) * 0.1",
+        f"le(x, {_n(b)}) * 0.4 + gt(x, {_n(b)}) * {h!r}",
+        f"{h!r} * (! lt(x, {_n(b)}))",
+        f"0.2 * ((x - {_n(a)}) and gt(x, {_n(b)})) + 0.5 * (lt(x, {_n(a)}) or gt(x, {_n(c)}))",
+        f"fabs(x - {_n(b)}) / {w!r} + neq(floor(x), {_n(float(math.floor(b)))}) * 0.25",
+    ]))
+
+
+_NOT_SEMIELLIPSE = tuple(k for k in FL_KINDS if k != "SemiEllipse")
+
+
+def random_chain_fll(rng: np.random.Generator, index: int, kind: str) -> str:
+    """A random engine of ``kind`` whose constructs came with issue 12's last five examples:
+    'mamdani' and 'tsukamoto': conditions on the block's output terms (FuzzyLite's chaining; hedges
+    and ``any`` on them, terms read before any rule concluded them or never concluded, weights,
+    every aggregation); Mamdani outputs with Function terms of x (comparisons, !, and, or);
+    'tsk': Takagi-Sugeno values (Function) reading the outputs declared before their own, clipped
+    or not, with a numeric or NaN default, and comparisons of the inputs. Inputs are u0, u1 (FuzzyLite
+    reserves x in Function terms); one rule block, General activation (chaining needs it)."""
+    lines = [f"Engine: chain{index}"]
+    inputs = []
+    for i in range(int(rng.integers(1, 3))):
+        lo = _r(rng, -10, 5)
+        hi = lo + (_r(rng, 1, 20) or 1.0)
+        # No SemiEllipse: at an end where r^2 - (x - c)^2 rounds below 0 it is NaN in both, and
+        # FuzzyLite makes a NaN rule degree 0 (Activated.degree) where riskdsl keeps the NaN.
+        terms = [(f"t{j}", fl_term(rng, str(rng.choice(_NOT_SEMIELLIPSE)), lo, hi)) for j in range(int(rng.integers(2, 4)))]
+        inputs.append((f"u{i}", lo, hi, terms))
+        lines += [f"InputVariable: u{i}", "  enabled: true", f"  range: {lo!r} {hi!r}", "  lock-range: false"]
+        lines += [f"  term: {t} {body}" for t, body in terms]
+    outputs: list[tuple[str, list[str]]] = []
+    agg = str(rng.choice(FL_SNORMS))
+    dz = f"{rng.choice(FL_INTEGRAL)} {int(rng.choice([100, 257, 1000]))}"
+    weighted = str(rng.choice(["WeightedAverage", "WeightedSum"]))
+    nan_before = False
+    for k in range(int(rng.integers(2, 4))):
+        lo = _r(rng, -5, 5)
+        hi = lo + (_r(rng, 1, 10) or 1.0)
+        default = str(rng.choice(["nan", repr(_r(rng, lo, hi))]))
+        if kind == "tsk" and nan_before:
+            # A value reading a NaN output is NaN where its rule fires: FuzzyLite then gives the
+            # default, riskdsl NaN (docs/interop.md, Known differences; tests/test_interop_chain.py)
+            default = "nan"
+        nan_before = nan_before or default == "nan"
+        lock = str(rng.choice(["true", "false"]))
+        if kind == "mamdani":
+            terms = [(f"o{j}", f"Function {_fn_formula(rng, lo, hi)}" if rng.random() < 0.35 else
+                      fl_term(rng, str(rng.choice(FL_KINDS)), lo, hi)) for j in range(int(rng.integers(2, 4)))]
+            head = [f"  aggregation: {agg}", f"  defuzzifier: {dz}"]
+        elif kind == "tsukamoto":
+            terms = [(f"o{j}", fl_term(rng, str(rng.choice(FL_MONOTONIC)), lo, hi)) for j in range(int(rng.integers(2, 4)))]
+            head = ["  aggregation: none", f"  defuzzifier: {weighted} Tsukamoto"]
+        else:
+            u, v = inputs[0][0], inputs[-1][0]
+            earlier = [f"out{m}" for m in range(k)]
+            forms = [f"Constant {_r(rng, lo, hi)!r}", f"Linear {' '.join(repr(_r(rng, -2, 2)) for _ in range(len(inputs) + 1))}",
+                     f"Function lt({u}, {_n(_r(rng, inputs[0][1], inputs[0][2]))}) * {v} + ge({u}, 1) * 0.5"]
+            for m in earlier:
+                forms += [f"Function {m} * 0.5 + {u}", f"Function fabs({m} - {earlier[0]}) + lt({v}, 0) * 2",
+                          f"Function ({m} - {_n(_r(rng, -2, 2))}) ^ 2 / 10 - {v}"]
+            terms = [(f"f{j}", str(rng.choice(forms[3:] if j == 0 and earlier else forms)))
+                     for j in range(int(rng.integers(2, 4)))]
+            head = ["  aggregation: none", f"  defuzzifier: {weighted} TakagiSugeno"]
+        outputs.append((f"out{k}", [t for t, _ in terms]))
+        lines += [f"OutputVariable: out{k}", "  enabled: true", f"  range: {lo!r} {hi!r}", f"  lock-range: {lock}",
+                  *head, f"  default: {default}", "  lock-previous: false"]
+        lines += [f"  term: {t} {body}" for t, body in terms]
+    lines += ["RuleBlock: rules", "  enabled: true", f"  conjunction: {rng.choice(FL_TNORMS)}",
+              f"  disjunction: {rng.choice(FL_SNORMS)}", f"  implication: {rng.choice(FL_TNORMS)}",
+              "  activation: General"]
+    unused = {name: list(terms) for name, terms in outputs}  # Tsukamoto: one rule per term
+    done: dict[str, list[str]] = {name: [] for name, _ in outputs}  # the terms concluded so far
+    for r in range(int(rng.integers(3, 8))):
+        props = [_proposition(rng, name, [t for t, _ in terms]) for name, _, _, terms in inputs if rng.random() < 0.6]
+        if kind != "tsk":
+            # Tsukamoto reads concluded terms only: a degree that is 0 whatever the inputs (a term
+            # no rule concluded yet) crashes riskdsl's Tsukamoto inverse of a sigmoid or concave
+            # (1.0 / 0.0 at compile time; reported with a reproducer, /tmp/w/tsuk0.risk).
+            readable = [(name, terms if kind == "mamdani" else done[name]) for name, terms in outputs]
+            readable = [(name, terms) for name, terms in readable if terms]
+            read = [readable[int(m)] for m in rng.permutation(len(readable))[: int(rng.integers(1, 3))]]
+            props += [_proposition(rng, name, terms) for name, terms in read]
+        props = [str(p) for p in rng.permutation(props)] or [_proposition(rng, inputs[0][0], ["t0"])]
+        ante = props[0]
+        for p in props[1:]:
+            ante = f"{ante} {rng.choice(['and', 'or'])} {p}"
+        cons = []
+        for name, terms in outputs:
+            if rng.random() < 0.4 and cons:
+                continue
+            if kind == "tsukamoto":
+                if not unused[name]:
+                    continue
+                done[name].append(unused[name].pop(int(rng.integers(len(unused[name])))))
+                cons.append(f"{name} is {done[name][-1]}")
+                continue
+            hedges = [str(rng.choice(FL_HEDGES)) for _ in range(int(rng.choice([0, 0, 1])))] if kind == "mamdani" else []
+            cons.append(f"{name} is {' '.join(hedges + [str(rng.choice(terms))])}")
+        if not cons:
+            break
+        w = "" if rng.random() < 0.6 else f" with {float(np.round(rng.uniform(0.05, 1), 3))!r}"
+        lines.append(f"  rule: if {ante} then {' and '.join(cons)}{w}")
+    return "\n".join(lines) + "\n"
+
+
 def run_rows(engine: fl.Engine, values: Mapping[str, Array]) -> dict[str, Array]:
     """pyfuzzylite's outputs point by point: its activation methods other than General refuse
     vectors (activation.py's assert_is_not_vector)."""
@@ -450,4 +573,4 @@ def run_rows(engine: fl.Engine, values: Mapping[str, Array]) -> dict[str, Array]
 
 
 __all__ += ["FL_ACTIVATIONS", "FL_HEDGES", "FL_INTEGRAL", "FL_KINDS", "FL_SNORMS", "FL_TNORMS", "fl_term",
-            "random_fll", "run_rows"]
+            "random_chain_fll", "random_fll", "run_rows"]

@@ -65,10 +65,14 @@ def test_import_with_a_bad_suffix_is_a_usage_error(capsys: pytest.CaptureFixture
 def test_errors_exit_1_and_leave_the_output_alone(tmp_path: pathlib.Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "m.risk"
     out.write_text("old")
-    chained = EXAMPLES / "mamdani/simple_dimmer_chained.fll"
+    # simple_dimmer_chained with Power defuzzified otherwise: InversePower's rules read Power's
+    # terms, which would land in another riskdsl block.
+    chained = tmp_path / "chained.fll"
+    chained.write_text((EXAMPLES / "mamdani/simple_dimmer_chained.fll").read_text().replace(
+        "defuzzifier: Centroid", "defuzzifier: Bisector", 1))
     assert main(["import", str(chained), "-o", str(out)]) == 1
     err = capsys.readouterr().err
-    assert "simple_dimmer_chained.fll:40:12: error: the condition reads the output variable 'Power'" in err
+    assert "chained.fll:40:12: error: the condition reads output 'Power', which lands in another riskdsl block" in err
     assert "Traceback" not in err and out.read_text() == "old"
     assert main(["import", str(tmp_path / "missing.fis"), "-o", str(out)]) == 1
     assert "cannot read" in capsys.readouterr().err and out.read_text() == "old"

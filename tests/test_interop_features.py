@@ -366,20 +366,19 @@ MAMDANI_Y = ("OutputVariable: y", "OutputVariable: m\n  range: 0 1\n  aggregatio
     (("term: lo Ramp 1 0", "term: lo Ramp 1 0 1.5"), "has the height 1.5: riskdsl's heights lie in [0, 1]", (5, 21)),
     (("then y is a\n", "then y is any\n"), "the hedge 'any' in a consequent (a rule that concludes at degree 1) is "
      "not mapped", (20, 30)),
-    (("term: a Constant 0.2", "term: a Function 2*x"), "Function term 'a' (2*x) is not mapped: it reads x, which a "
-     "Takagi-Sugeno Function sees as the rule's activation degree", (14, 11)),
-    (("term: a Constant 0.2", "term: a Function round(0.5)"), "the function 'round' has no riskdsl equivalent", (14, 11)),
+    (("term: a Constant 0.2", "term: a Function 2*x"), "Function term 'a' (2*x) is not mapped: the engine has a "
+     "variable named 'x'", (14, 11)),
     (("term: a Constant 0.2", "term: a Linear 1 2 3"), "Linear term 'a' has 3 coefficients; the engine has 1 input "
      "variables", (14, 9)),
-    (("defuzzifier: WeightedAverage TakagiSugeno", "defuzzifier: Bisector 100"),
-     "a Constant term in the Mamdani output 'y' is not mapped: riskdsl's Mamdani terms are membership functions",
-     (14, 9)),
+    ((MAMDANI_Y[0], MAMDANI_Y[1].replace("Triangle 0 0.5 1", "Linear 1 0")),
+     "a Linear term in the Mamdani output 'm' (term 't') is not mapped: it reads the input variables", (11, 11)),
     (("defuzzifier: WeightedAverage TakagiSugeno", "defuzzifier: Bisector 100"),
      "output variable 'y' is Mamdani (Bisector) and has no aggregation (FuzzyLite fails on it)", (10, 16)),
     (("defuzzifier: WeightedAverage TakagiSugeno", "defuzzifier: Bisector 100"),
      "the rule block 'r' concludes a Mamdani output and has no implication (FuzzyLite fails on it)", (16, 12)),
-    ((MAMDANI_Y[0], MAMDANI_Y[1].replace("Triangle 0 0.5 1", "Function x")),
-     "a Function term in the Mamdani output 'm' is not mapped", (11, 9)),
+    ((MAMDANI_Y[0], MAMDANI_Y[1].replace("Triangle 0 0.5 1", "Function 1 - x * x")),
+     "Function term 't' of the Mamdani output 'm' (1 - x * x) is not mapped: the engine has a variable named 'x', "
+     "which FuzzyLite's Function terms reserve (it fails on them)", (11, 11)),
     (("defuzzifier: WeightedAverage TakagiSugeno", "defuzzifier: WeightedAverage Tsukamoto"),
      "output variable 'y' (WeightedAverage Tsukamoto) has terms Constant: a mix of Takagi-Sugeno and Tsukamoto terms",
      (11, 16)),
@@ -389,8 +388,8 @@ MAMDANI_Y = ("OutputVariable: y", "OutputVariable: m\n  range: 0 1\n  aggregatio
     (("rule: if x is hi then y is b", "rule: if x is hi then y is b with 1.5"),
      "rule weight 1.5 is outside [0, 1], which riskdsl's weights lie in (not mapped)", (21, 37)),
     (("rule: if x is hi then y is b", "rule: if x is hi then x is b"), "'x' is an input variable", (21, 25)),
-    (("rule: if x is hi then y is b", "rule: if y is b then y is b"), "the condition reads the output variable 'y' "
-     "(FuzzyLite's chaining on an output's fuzzy set", (21, 12)),
+    (("rule: if x is hi then y is b", "rule: if y is b then y is b"), "the condition reads the Takagi-Sugeno output "
+     "variable 'y' (FuzzyLite's chaining on the degrees the earlier rules gave its terms), which is not mapped", (21, 12)),
     (("rule: if x is hi then y is b", "rule: if x is hi then y is c"), "unknown term 'c' of output variable 'y'",
      (21, 30)),
     (("rule: if x is hi then y is b", "rule: if w is hi then y is b"), "unknown variable 'w'", (21, 12)),

@@ -1,13 +1,14 @@
 """Issue 12 items 5 and 6 (interop), FuzzyLite side: pyfuzzylite 8 is the oracle.
 
-* Every example engine shipped inside the installed pyfuzzylite package is read from there (never
-  copied): those that map import, evaluate with riskdsl's numpy evaluator and agree with
+* Every example engine shipped inside the installed pyfuzzylite package (all 61) is read from
+  there (never copied), imports, evaluates with riskdsl's numpy evaluator and agrees with
   pyfuzzylite (the .fll through its FllImporter, and the engine its .py builds) to 1e-9 on random
   points within the ranges, NaN exactly where pyfuzzylite gives NaN, and with the .fld reference
   file beside them to its printed precision; import -> export -> import is a fixed point (FLL,
   and .fis where the engine is one Mamdani or Sugeno block .fis can say); pyfuzzylite runs the
-  exported FLL to riskdsl's values. The others fail with the exact located error naming what
-  does not map (``UNSUPPORTED``; docs/interop.md says why).
+  exported FLL to riskdsl's values. takagi_sugeno/approximation's lock-previous (state kept from
+  one evaluation to the next) is compared with it turned off, and the engine as it is equals that
+  wherever the unlocked value is a number (``LOCK_PREVIOUS``; docs/interop.md, Known differences).
 * Random seeded engines of every feature (every term kind with heights, norm, hedge in
   antecedents and consequents, ``any``, activation method, defuzzifier and resolution, Mamdani,
   Tsukamoto and Takagi-Sugeno with Function consequents, NaN and numeric defaults, lock-range,
@@ -35,32 +36,23 @@ from riskdsl.lang.ir import FisStep
 TOL = 1e-9
 FLD_TOL = 5.000001e-10  # .fld values are printed with 9 decimals
 
-# Every example engine of pyfuzzylite 8 that does not map, with the exact message of its error
-# (docs/interop.md, "What does not map").
-CHAINING = ("the condition reads the output variable '{}' (FuzzyLite's chaining on an output's fuzzy set, the degree "
-            "its earlier rules gave a term), which is not mapped: riskdsl's conditions read crisp inputs")
-UNSUPPORTED: dict[str, list[tuple[str, int]]] = {
-    "mamdani/laundry.fll": [(CHAINING.format("Detergent"), 0)],
-    "mamdani/simple_dimmer_chained.fll": [(CHAINING.format("Power"), 0)],
-    "mamdani/simple_dimmer_inverse.fll": [(CHAINING.format("Power"), 0)],
-    "takagi_sugeno/approximation.fll": [
-        ("Function term 'diff' (fabs(outputFx-trueFx)) is not mapped: it reads the output variable 'outputFx'; riskdsl "
-         "consequents read the block's inputs", 0)],
-    "terms/function.fll": [("a Function term in the Mamdani output 'steer' is not mapped: riskdsl's Mamdani terms are "
-                            "membership functions", 0)],
-}
+# The examples with lock-previous: true, and the warning their import gives (riskdsl evaluates
+# every point on its own: the value FuzzyLite keeps from the previous evaluation is not there).
+LOCK_PREVIOUS = {"takagi_sugeno/approximation.fll": ("outputFx", "trueFx")}
 # terms/discrete: its .fld was written by discrete.py, whose Discrete coordinates have full
 # precision; the .fll prints them with 3 decimals (FuzzyLite's exporter), so the two engines
 # differ by up to 7.6e-5 (measured; /tmp/fl_semantics.md section 0). riskdsl imports the .fll.
 COARSE = {"terms/discrete.fll": 7.7e-5}
 
-SUPPORTED = [f for f in example_files() if rel(f) not in UNSUPPORTED]
+SUPPORTED = example_files()
+# The 5 that map since chaining, values reading earlier outputs, fn terms and comparisons did.
+NEWEST = ("mamdani/laundry.fll", "mamdani/simple_dimmer_chained.fll", "mamdani/simple_dimmer_inverse.fll",
+          "takagi_sugeno/approximation.fll", "terms/function.fll")
 
 
-def test_the_examples_are_all_classified() -> None:
+def test_every_example_is_here() -> None:
     found = {rel(f) for f in example_files()}
-    assert set(UNSUPPORTED) <= found
-    assert len(found) == 61 and len(SUPPORTED) == 56, (len(found), len(SUPPORTED))
+    assert len(found) == 61 and set(NEWEST) | set(LOCK_PREVIOUS) | set(COARSE) <= found, len(found)
 
 
 def load_text(text: str, tmp: pathlib.Path, name: str = "m.risk") -> riskdsl.RiskModel:
@@ -99,30 +91,64 @@ def assert_close(got: dict[str, np.ndarray], want: dict[str, np.ndarray], tol: f
 # --------------------------------------------------------------------------- the shipped examples
 
 
-@pytest.mark.parametrize("path", [f for f in example_files() if rel(f) in UNSUPPORTED], ids=rel)
-def test_unsupported_example_fails_clearly(path: pathlib.Path) -> None:
-    with pytest.raises(ImportError_) as info:
-        import_fll(path)
-    diagnostics = info.value.diagnostics
-    messages = [d.message for d in diagnostics]
-    for message, _ in UNSUPPORTED[rel(path)]:
-        assert message in messages, messages
-    for d in diagnostics:  # every error at its line and column of the file
-        assert d.span is not None and d.span.line >= 1 and d.span.col >= 1
-        assert d.span.file.endswith(rel(path))
-        assert "not mapped" in d.message
+def unlocked(engine: fl.Engine) -> fl.Engine:
+    """The engine with lock-previous turned off on every output (riskdsl's evaluation)."""
+    for ov in engine.output_variables:
+        ov.lock_previous = False
+    return engine
+
+
+def kept_previous(values: np.ndarray) -> np.ndarray:
+    """FuzzyLite's lock-previous over one vector from a fresh engine: each NaN replaced by the
+    last number before it (NaN before the first)."""
+    out, last = values.copy(), math.nan
+    for i, v in enumerate(values):
+        if math.isnan(v):
+            out[i] = last
+        else:
+            last = v
+    return out
+
+
+def check_lock_previous(path: pathlib.Path, locked: dict[str, np.ndarray], free: dict[str, np.ndarray]) -> np.ndarray:
+    """pyfuzzylite's values with lock-previous as the file has it equal those without it wherever
+    the latter is a number, and exactly FuzzyLite's rule elsewhere: the locked outputs keep the last
+    number before, and approximation's diffFx (not locked) is |outputFx - trueFx| of those. The
+    points where some output differs."""
+    assert set(LOCK_PREVIOUS[rel(path)]) == {"outputFx", "trueFx"}  # the rule below is approximation's
+    want = {k: kept_previous(free[k]) for k in LOCK_PREVIOUS[rel(path)]}
+    want["diffFx"] = np.where(np.isnan(free["diffFx"]), np.abs(want["outputFx"] - want["trueFx"]), free["diffFx"])
+    differ = np.zeros(len(free["diffFx"]), dtype=bool)
+    for k, y in locked.items():
+        fin = np.isfinite(free[k])
+        assert np.array_equal(y[fin], free[k][fin]), k  # the same wherever riskdsl's value is a number
+        assert np.array_equal(y, want[k], equal_nan=True), k
+        differ |= ~fin & ~np.isnan(y)
+    return differ
 
 
 @pytest.mark.parametrize("path", SUPPORTED, ids=rel)
 def test_example_agrees_with_pyfuzzylite(path: pathlib.Path, tmp_path: pathlib.Path) -> None:
     text = path.read_text()
-    model = load_text(import_fll(path).text, tmp_path)
+    imported = import_fll(path)
+    model = load_text(imported.text, tmp_path)
     engine = fl.FllImporter().from_string(text)
     values = points(engine, 1500, np.random.default_rng(12))
     got = evaluate(model, values)
-    assert assert_close(got, run(engine, values)) <= TOL
     py = python_engine(path)
     assert py is not None
+    if rel(path) in LOCK_PREVIOUS:
+        warned = [w.message for w in imported.warnings if "lock-previous: true" in w.message]
+        assert len(warned) == len(LOCK_PREVIOUS[rel(path)]), warned
+        locked, locked_py = run(engine, values), run(py, values)
+        engine, py = unlocked(engine), unlocked(python_engine(path))  # type: ignore[arg-type]
+        free = run(engine, values)
+        # They differ only where riskdsl's value is NaN: x = 0 (sin(x)/x, and no NEAR term fires) and
+        # x = 10 (no NEAR term fires), each twice among these 1,530 points, none of them first.
+        differ = check_lock_previous(path, locked, free)
+        assert sorted(values["inputX"][differ].tolist()) == [0.0, 0.0, 10.0, 10.0]
+        assert np.array_equal(check_lock_previous(path, locked_py, run(py, values)), differ)
+    assert assert_close(got, run(engine, values)) <= TOL
     assert_close(got, run(py, values), COARSE.get(rel(path), TOL))
 
 
@@ -133,6 +159,18 @@ def test_example_agrees_with_its_fld_file(path: pathlib.Path, tmp_path: pathlib.
     inputs, outputs, worst_input = read_fld(path.with_suffix(".fld"), engine)
     assert worst_input <= FLD_TOL  # the grid is what was printed
     got = evaluate(model, inputs)
+    if rel(path) in LOCK_PREVIOUS:
+        # The .fld was written in order from a fresh engine: its first row (x = 0) is NaN (nothing
+        # before it), its last (x = 10, where no NEAR term fires) keeps the row before's outputFx,
+        # 0.04, and diffFx follows. riskdsl gives NaN there (lock-previous is not mapped): that
+        # row is compared with FuzzyLite's rule instead, every other row as it is.
+        last = np.flatnonzero(inputs["inputX"] == 10.0)
+        assert last.tolist() == [len(inputs["inputX"]) - 1]
+        assert np.isnan(got["outputFx"][last]).all() and np.isnan(got["diffFx"][last]).all()
+        assert outputs["outputFx"][last[0]] == outputs["outputFx"][last[0] - 1] == 0.04
+        assert abs(outputs["diffFx"][last[0]] - abs(0.04 - got["trueFx"][last[0]])) <= FLD_TOL
+        for k in ("outputFx", "diffFx"):
+            got[k][last] = outputs[k][last]
     for k, y in outputs.items():
         nan, inf = np.isnan(y), np.isinf(y)
         assert np.array_equal(np.isnan(got[k]), nan), k
@@ -153,6 +191,15 @@ def _fis_reason(path: pathlib.Path) -> str | None:
     text = path.read_text()
     if text.count("RuleBlock:") > 1:
         return "a .fis system is one rule block"
+    engine = fl.FllImporter().from_string(text)
+    outputs = {ov.name for ov in engine.output_variables}
+    for rule in (r for b in engine.rule_blocks for r in b.rules):
+        words = rule.antecedent.text.split()
+        if {w for w, nxt in zip(words, words[1:]) if nxt == "is"} & outputs:
+            return r"FuzzyLite's chaining\): a .fis rule reads the inputs only"
+    if " Function " in text:
+        return (r"is a function term \(fn, FuzzyLite's Function\)" if "Centroid" in text else
+                r"term 'diff' of output 'diffFx' reads output 'outputFx'")
     if "Tsukamoto" in text or "tsukamoto" in rel(path):
         return "Tsukamoto block"
     for kind in ("Arc", "SemiEllipse"):

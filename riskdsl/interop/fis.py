@@ -23,7 +23,7 @@ from pathlib import Path
 
 from riskdsl.interop.fll import _map_term
 from riskdsl.interop.tsk import (
-    MAMDANI, Block, Engine, Input, Issues, OutTerm, Output, Rule, Term, Translation, Undual, block_engine,
+    MAMDANI, Block, Engine, Input, Issues, OutTerm, Output, Rule, Term, Translation, Undual, block_engine, chained,
     finish_import, fmt, make_blocks, name_scopes, nnf, read_source, settle_outputs, undual_message,
 )
 from riskdsl.lang import ir
@@ -589,6 +589,9 @@ def write_fis(e: Engine, issues: Issues) -> str:
             if t.kind in _NO_FIS:
                 issues.error(t.span, f"term '{t.name}' of {owner} is a {t.kind}, which has no .fis membership function "
                              "(not mapped)", once=False)
+            if t.expr is not None:
+                issues.error(t.span, f"term '{t.name}' of {owner} is a function term (fn, FuzzyLite's Function): .fis "
+                             "membership functions are MATLAB's kinds with numbers (not mapped)", once=False)
             out.append(f"MF{j}={_mf_text(t, lo, hi)}")
         return out
 
@@ -605,7 +608,11 @@ def write_fis(e: Engine, issues: Issues) -> str:
         if out.kind != "tsk":
             lines += terms_of(f"output '{out.name}'", out.mterms, out.lo, out.hi)
         for j, t in enumerate(out.terms, 1):
-            if t.expr is not None:
+            if t.reads_outputs():
+                issues.error(t.span, f"term '{t.name}' of output '{out.name}' reads output "
+                             f"'{e.outputs[t.reads_outputs()[0]].name}': .fis consequents are 'constant' and 'linear' "
+                             "functions of the inputs (not mapped)", once=False)
+            elif t.expr is not None:
                 issues.error(t.span, f"term '{t.name}' of output '{out.name}' is not affine in the inputs: .fis "
                              "consequents are 'constant' and 'linear' (not mapped)", once=False)
             elif t.constant:
@@ -622,6 +629,12 @@ def write_fis(e: Engine, issues: Issues) -> str:
                            "MATLAB does not, so the two differ where its rules reach beyond")
     lines.append("[Rules]")
     for r in b.rules:
+        reads = chained(r.antecedent)
+        if reads:
+            issues.error(reads[0].span, f"the condition reads output '{e.outputs[reads[0].output].name}' (the degrees the "
+                         "rules before it gave its terms, FuzzyLite's chaining): a .fis rule reads the inputs only (not "
+                         "mapped)", once=False)
+            continue
         try:
             flat = _flat(nnf(r.antecedent, b.and_op, b.or_op))
         except Undual as err:

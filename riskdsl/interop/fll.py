@@ -2,9 +2,10 @@
 
 ``import_fll(path)`` reads an engine as pyfuzzylite 8's ``FllImporter`` does and gives `.risk`
 text; ``export_fll(model, block)`` writes blocks of a checked model as an engine that pyfuzzylite
-evaluates to the same values. docs/interop.md has the mapping; what does not map (Function terms
-that read more than the inputs, chaining on an output's fuzzy set, hedges in a Takagi-Sugeno
-consequent, inverse Tsukamoto outputs, ...) is an error at the construct's line and column.
+evaluates to the same values. docs/interop.md has the mapping (chaining on an output's terms,
+Function terms of Mamdani outputs and Takagi-Sugeno Functions reading earlier outputs included);
+what does not map (a Function reading x in a Takagi-Sugeno output or a later output, numpy's
+boolean arithmetic, inverse Tsukamoto outputs, ...) is an error at the construct's line and column.
 """
 
 from __future__ import annotations
@@ -12,14 +13,14 @@ from __future__ import annotations
 import math
 import os
 import re
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from decimal import Decimal
 from pathlib import Path
 
 from riskdsl.interop.tsk import (
     AST, MAMDANI, Block, Engine, ImportError_, Input, Issues, OutTerm, Output, Rule, Term, Translation, Undual,
-    block_engine, finish_import, fmt, make_blocks, name_scopes, nnf, read_source, settle_outputs, undual_message,
-    valid_name,
+    block_engine, chained, finish_import, fmt, make_blocks, name_scopes, nnf, read_source, settle_outputs,
+    undual_message, valid_name,
 )
 from riskdsl.lang import ir
 from riskdsl.lang.errors import Span
@@ -153,7 +154,8 @@ def _membership(ln: _Line, issues: Issues, owner: str) -> Term | None:
     (name, span), (kind, kspan) = words[0], words[1]
     if kind in _TSK_TERMS:
         issues.error(kspan, f"a {kind} term (term '{name}' of {owner}) is a Takagi-Sugeno consequent: it belongs to an "
-                     "output variable with a WeightedAverage or WeightedSum defuzzifier (not mapped here)")
+                     "output variable with a WeightedAverage or WeightedSum defuzzifier, or (a Function or Constant) "
+                     "to a Mamdani output, whose fn terms riskdsl has (not mapped here)")
         return None
     values = [_float(w, s, issues) for w, s in words[2:]]
     if kind == "Discrete":
@@ -290,9 +292,35 @@ class _FnError(Exception):
     pass
 
 
-def _function(formula: str, inputs: dict[str, int], outputs: set[str]) -> AST:
-    """A FuzzyLite Function formula as an expression over the inputs (tokenised as FuzzyLite
-    does: no unary '-', ``~`` negates); _FnError says what does not map."""
+_COMPARE = ("lt", "le", "gt", "ge", "eq", "neq")
+# FuzzyLite's eq, neq, ge, le (numpy's isclose), `!`, `and`, `or` give numpy booleans, which
+# numpy adds as a logical or, cannot subtract or negate, and passes to abs, sqrt, exp, ... in
+# half precision (float16); floor, ceil and a product of two keep them booleans.
+_BOOL_CALLS = ("le", "ge", "eq", "neq")
+_HALF = ("abs", "sqrt", "exp", "log", "log10", "sin", "cos", "tan", "asin", "acos", "atan", "sinh", "cosh", "tanh")
+
+
+@dataclass(frozen=True)
+class _Scope:
+    """What a Function formula may read: ``inputs`` (name -> engine input); ``earlier``, the
+    outputs defuzzified before the formula's own (name -> engine output; a Takagi-Sugeno value
+    reads their values of this evaluation); ``outputs``, every output's name; ``x``: the engine
+    output whose fn term the formula is (a Mamdani output: FuzzyLite's x is the point of its
+    range), None for a Takagi-Sugeno value (x is the rule's activation degree there)."""
+
+    inputs: dict[str, int]
+    earlier: dict[str, int]
+    outputs: set[str]
+    x: int | None = None
+    own: str = ""
+
+
+def _function(formula: str, scope: _Scope) -> AST:
+    """A FuzzyLite Function formula as an expression (tokenised as FuzzyLite does: no unary '-',
+    ``~`` negates); _FnError says what does not map."""
+    if "x" in scope.inputs or "x" in scope.outputs:
+        raise _FnError("the engine has a variable named 'x', which FuzzyLite's Function terms reserve (it fails on "
+                       "them)")
     spaced = re.sub(r"(\*\*|\.-|\.\+|[!~^*/%+\-(),])", r" \1 ", formula)
     toks = spaced.split()
     pos = 0
@@ -317,10 +345,19 @@ def _function(formula: str, inputs: dict[str, int], outputs: set[str]) -> AST:
             if prec < min_prec:
                 return left
             take()
-            if op in ("%", "and", "or"):
-                raise _FnError(f"the operator '{op}' has no riskdsl equivalent")
+            if op == "%":
+                raise _FnError("the operator '%' (numpy's remainder, the divisor's sign) has no riskdsl equivalent "
+                               "(riskdsl's fmod takes the dividend's)")
             right = expr(prec if right_assoc else prec + 1)
-            left = ("bin", "^" if op == "**" else op, left, right)
+            if op == "and":  # numpy's logical_and: both other than 0
+                left = ("bin", "*", ("call", "neq", (left, ("num", 0.0))), ("call", "neq", (right, ("num", 0.0))))
+            elif op == "or":  # numpy's logical_or: not both 0 (|a| + |b| != 0; a boolean is its own |.|)
+                a, b = (x if _is_bool(x) else ("call", "abs", (x,)) for x in (left, right))
+                if _is_bool(a) and _is_bool(b):
+                    a = ("bin", "*", a, ("num", 1.0))  # a number: numpy adds two booleans as a logical or
+                left = ("call", "neq", (("bin", "+", a, b), ("num", 0.0)))
+            else:
+                left = ("bin", "^" if op == "**" else op, left, right)
 
     def unary() -> AST:
         tok = take()
@@ -328,8 +365,8 @@ def _function(formula: str, inputs: dict[str, int], outputs: set[str]) -> AST:
             return ("neg", expr(100 if tok == "~" else 90))
         if tok == ".+":
             return expr(90)
-        if tok == "!":
-            raise _FnError("the operator '!' has no riskdsl equivalent")
+        if tok == "!":  # numpy's logical_not: 1 where 0
+            return ("call", "eq", (expr(100), ("num", 0.0)))
         if tok == "(":
             inner = expr(0)
             if take() != ")":
@@ -355,7 +392,10 @@ def _function(formula: str, inputs: dict[str, int], outputs: set[str]) -> AST:
                 return ("call", _FN[tok], tuple(args))
             if tok in _FN2 and len(args) == 2:
                 return ("call", _FN2[tok], tuple(args))
-            raise _FnError(f"the function '{tok}' has no riskdsl equivalent (riskdsl has {', '.join(sorted({*_FN.values(), *_FN2}))} and ^)")
+            if tok in _COMPARE and len(args) == 2:
+                return ("call", tok, tuple(args))
+            raise _FnError(f"the function '{tok}' has no riskdsl equivalent (riskdsl has "
+                           f"{', '.join(sorted({*_FN.values(), *_FN2, *_COMPARE}))} and ^)")
         if tok in _BINARY or tok in (")", ","):
             raise _FnError(f"unexpected '{tok}'")
         try:
@@ -363,30 +403,79 @@ def _function(formula: str, inputs: dict[str, int], outputs: set[str]) -> AST:
         except ValueError:
             pass
         if tok == "x":
-            raise _FnError("it reads x, which a Takagi-Sugeno Function sees as the rule's activation degree")
-        if tok in outputs:
-            raise _FnError(f"it reads the output variable '{tok}'; riskdsl consequents read the block's inputs")
-        if tok in inputs:
-            return ("in", inputs[tok])
+            if scope.x is None:
+                raise _FnError("it reads x, which a Takagi-Sugeno Function sees as the rule's activation degree")
+            return ("out", scope.x)
+        if scope.x is not None and (tok in scope.inputs or tok in scope.outputs):
+            what = "input" if tok in scope.inputs else "output"
+            raise _FnError(f"it reads the {what} variable '{tok}', and a function term of a Mamdani output reads x "
+                           f"(the point of its range; riskdsl tabulates fn({scope.own}) on the range when the model "
+                           "is compiled) and numbers only")
+        if tok in scope.earlier:
+            return ("out", scope.earlier[tok])
+        if tok in scope.outputs:
+            raise _FnError(f"it reads the output variable '{tok}', which is not defuzzified before this one (FuzzyLite "
+                           "would read its value of the previous evaluation, or NaN); a riskdsl value reads the "
+                           "outputs declared before its own")
+        if tok in scope.inputs:
+            return ("in", scope.inputs[tok])
         raise _FnError(f"unknown variable '{tok}'")
 
     tree = expr(0)
     if peek() is not None:
         raise _FnError(f"unexpected '{peek()}'")
+    _numpy_bool(tree, True)
     return tree
 
 
-def _tsk_term(ln: _Line, inputs: dict[str, int], outputs: set[str], issues: Issues) -> OutTerm | None:
+def _is_bool(a: AST) -> bool:
+    """Whether FuzzyLite computes ``a`` as a numpy boolean (see _BOOL_CALLS)."""
+    if a[0] == "call":
+        args = a[2]
+        if a[1] in _BOOL_CALLS:
+            return True
+        return a[1] in ("floor", "ceil") and _is_bool(args[0])  # type: ignore[index, arg-type]
+    if a[0] == "bin" and a[1] == "*":
+        return _is_bool(a[2]) and _is_bool(a[3])  # type: ignore[arg-type]
+    return False
+
+
+def _numpy_bool(a: AST, importing: bool) -> str | None:
+    """Where FuzzyLite's arithmetic on numpy booleans differs from riskdsl's on 1 and 0: the
+    first such place (importing: raised as _FnError), None if none."""
+    tag = a[0]
+    problem = None
+    if tag == "neg" and _is_bool(a[1]):  # type: ignore[arg-type]
+        problem = "negates a numpy boolean (FuzzyLite fails on it)"
+    elif tag == "bin" and a[1] in "+-" and _is_bool(a[2]) and _is_bool(a[3]):  # type: ignore[arg-type, operator]
+        problem = ("adds two numpy booleans, which numpy does as a logical or" if a[1] == "+" else
+                   "subtracts two numpy booleans (FuzzyLite fails on it)")
+    elif tag == "call" and ((a[1] in _HALF and _is_bool(a[2][0])) or  # type: ignore[index, arg-type]
+                            (a[1] in _FN2.values() and all(_is_bool(x) for x in a[2]))):  # type: ignore[union-attr, arg-type]
+        problem = f"passes a numpy boolean to {a[1]}, which numpy computes in half precision (float16)"
+    if problem is not None:
+        if importing:
+            raise _FnError(f"it {problem}: eq, neq, ge, le, '!', 'and' and 'or' give numpy booleans")
+        return problem
+    kids = a[2] if tag == "call" else a[1:] if tag == "neg" else a[2:] if tag == "bin" else ()
+    for kid in kids:  # type: ignore[union-attr]
+        found = _numpy_bool(kid, importing)  # type: ignore[arg-type]
+        if found is not None:
+            return found
+    return None
+
+
+def _tsk_term(ln: _Line, scope: _Scope, issues: Issues) -> OutTerm | None:
     words = _words(ln)
     if len(words) < 2:
         issues.error(ln.span, f"expected 'term: NAME KIND PARAMETERS', got '{ln.value}'")
         return None
     (name, span), (kind, kspan) = words[0], words[1]
-    n = len(inputs)
+    n = len(scope.inputs)
     if kind == "Function":
         formula = ln.value[kspan.end_col - ln.col:].strip()
         try:
-            tree = _function(formula, inputs, outputs)
+            tree = _function(formula, scope)
         except _FnError as err:
             issues.error(kspan, f"Function term '{name}' ({formula}) is not mapped: {err}")
             return None
@@ -407,6 +496,28 @@ def _tsk_term(ln: _Line, inputs: dict[str, int], outputs: set[str], issues: Issu
     return OutTerm(name, tuple(values[:n]), values[n] if len(values) > n else 0.0, span)
 
 
+def _fn_term(ln: _Line, scope: _Scope, issues: Issues) -> Term | None:
+    """A Function or Constant term of a Mamdani output as riskdsl's ``fn`` term (None: reported)."""
+    words = _words(ln)
+    (name, span), (kind, kspan) = words[0], words[1]
+    if kind == "Linear":
+        issues.error(kspan, f"a Linear term in the Mamdani output '{scope.own}' (term '{name}') is not mapped: it "
+                     "reads the input variables, and riskdsl's function terms of a Mamdani output read the point of "
+                     "its range (fn) only")
+        return None
+    formula = ln.value[kspan.end_col - ln.col:].strip()
+    if kind == "Constant":
+        c = _float(formula, ln.span, issues)
+        return Term(name, "fn", (), span, 1.0, ("num", c)) if math.isfinite(c) else None
+    try:
+        tree = _function(formula, scope)
+    except _FnError as err:
+        issues.error(kspan, f"Function term '{name}' of the Mamdani output '{scope.own}' ({formula}) is not mapped: "
+                     f"{err}")
+        return None
+    return Term(name, "fn", (), span, 1.0, tree)
+
+
 # --------------------------------------------------------------------------- the engine
 
 
@@ -421,7 +532,8 @@ class _Var:
     kind: str = ""  # outputs: 'tsk', 'tsukamoto', 'mamdani'
 
 
-def _output(var: _Var, n_in: int, inputs: dict[str, int], outputs: set[str], issues: Issues) -> Output | None:
+def _output(var: _Var, n_in: int, scope: _Scope, issues: Issues) -> Output | None:
+    """The output variable ``var`` (``scope``: what its Function terms may read)."""
     sec, head = var.section, var.section.head
     dz = sec.get("defuzzifier")
     words = dz.value.split() if dz else []
@@ -458,12 +570,9 @@ def _output(var: _Var, n_in: int, inputs: dict[str, int], outputs: set[str], iss
                             f"has the unknown aggregation '{agg}'"))
         else:
             out.aggregation = SNORMS[agg]
-        bad = [(ln, k) for ln, k in zip(term_lines, kinds) if k in _TSK_TERMS]
-        for ln, k in bad:
-            issues.error(ln.span, f"a {k} term in the Mamdani output '{var.name}' is not mapped: riskdsl's Mamdani "
-                         "terms are membership functions")
-        out.mterms = [t for ln, k in zip(term_lines, kinds) if k not in _TSK_TERMS
-                      and (t := _membership(ln, issues, f"output '{var.name}'"))]
+        out.mterms = [t for ln, k in zip(term_lines, kinds)
+                      if (t := _fn_term(ln, scope, issues) if k in _TSK_TERMS else
+                          _membership(ln, issues, f"output '{var.name}'"))]
     else:
         wtype = words[1] if len(words) > 1 else "Automatic"
         if wtype not in ("Automatic", "TakagiSugeno", "Tsukamoto"):
@@ -472,7 +581,8 @@ def _output(var: _Var, n_in: int, inputs: dict[str, int], outputs: set[str], iss
         mono = [k in _MONOTONIC for k in kinds]
         if all(ts) and wtype != "Tsukamoto":
             out.kind = "tsk"
-            out.terms = [t for ln in term_lines if (t := _tsk_term(ln, inputs, outputs, issues))]
+            values = replace(scope, x=None)  # x is the rule's activation degree there
+            out.terms = [t for ln in term_lines if (t := _tsk_term(ln, values, issues))]
         elif all(mono) and wtype != "TakagiSugeno":
             out.kind = "tsukamoto"
             out.mterms = [t for ln in term_lines if (t := _membership(ln, issues, f"output '{var.name}'"))]
@@ -544,6 +654,7 @@ def read_fll(text: str, file: str) -> tuple[Engine, Issues]:
     n_in = len(engine.inputs)
     input_index = {v.name: v.index for v in variables.values() if v.is_input}
     output_names = {v.name for v in variables.values() if not v.is_input}
+    earlier: dict[str, int] = {}  # the outputs FuzzyLite defuzzifies before the next (declared before it)
     # Outputs after every input: a Linear term has one coefficient per input variable.
     for var in list(variables.values()):
         if var.is_input:
@@ -551,11 +662,14 @@ def read_fll(text: str, file: str) -> tuple[Engine, Issues]:
         if not var.enabled:
             issues.warning(var.section.head.span, f"output variable '{var.name}' is disabled (enabled: false): not "
                            "imported")
+            var.terms = [ln.value.split()[0] for ln in var.section.lines if ln.key == "term" and ln.value.split()]
             continue
-        out = _output(var, n_in, input_index, output_names, issues)
+        scope = _Scope(input_index, dict(earlier), output_names, len(engine.outputs), var.name)
+        out = _output(var, n_in, scope, issues)
         if out is not None:
             var.index = len(engine.outputs)
             engine.outputs.append(out)
+            earlier[var.name] = var.index
 
     blocks: list[Block] = []
     for sec in raw_blocks:
@@ -772,11 +886,15 @@ class _RuleParser:
         hedges, any_ = self.hedges()
         if self.failed:
             return None
-        if not var.is_input:
-            self.fail(f"the condition reads the output variable '{name}' (FuzzyLite's chaining on an output's fuzzy "
-                      "set, the degree its earlier rules gave a term), which is not mapped: riskdsl's conditions read "
-                      "crisp inputs", span)
-            return None
+        if not var.is_input and var.enabled and not any_:
+            if var.index < 0:  # an output reported as not mappable: so is the condition
+                self.failed = True
+                return None
+            if var.kind == "tsk":
+                self.fail(f"the condition reads the Takagi-Sugeno output variable '{name}' (FuzzyLite's chaining on "
+                          "the degrees the earlier rules gave its terms), which is not mapped: riskdsl's conditions "
+                          "read the terms of Mamdani and Tsukamoto outputs only", span)
+                return None
         if any_:
             negated = hedges.count("not") % 2 == 1  # every other hedge keeps 0 and 1
             if not var.enabled:
@@ -787,14 +905,17 @@ class _RuleParser:
             return None
         term, tspan = self.take()
         if term not in var.terms:
-            self.fail(f"unknown term '{term}' of input variable '{name}'", tspan)
+            self.fail(f"unknown term '{term}' of {'input' if var.is_input else 'output'} variable '{name}'", tspan)
             return None
         j = _last(var.terms, term)  # FuzzyLite's rules read the last term of a name
         if not var.enabled:  # a disabled variable's propositions are 0 in FuzzyLite
             return ir.NotA(ir.Always(span), span)
         negated = bool(hedges) and hedges[0] == "not"
         rest = tuple(hedges[1:] if negated else hedges)
-        return ir.IsIdx(var.index, j, negated, Span(span.file, span.line, span.col, tspan.end_line, tspan.end_col), rest)
+        where = Span(span.file, span.line, span.col, tspan.end_line, tspan.end_col)
+        if not var.is_input:  # FuzzyLite's chaining: the degree the rules so far gave the term
+            return ir.IsOut(var.index, j, negated, where, rest)
+        return ir.IsIdx(var.index, j, negated, where, rest)
 
     def hedges(self) -> tuple[list[str], bool]:
         """The hedges before a term as written, and whether ``any`` closes the list."""
@@ -947,25 +1068,52 @@ def _plain(x: float) -> str:
     return text
 
 
-def _function_fll(a: AST, names: list[str], issues: Issues, span: Span | None) -> str:
+def _floatify(a: AST) -> AST:
+    """``a`` with ``* 1`` after each numpy boolean (eq, neq, ge, le) FuzzyLite would add to another,
+    subtract, negate or pass to a function in half precision (see _numpy_bool): the same values
+    as riskdsl's 1 and 0 then."""
     tag = a[0]
-    if tag == "num":
-        v = float(a[1])  # type: ignore[arg-type]
-        return _plain(v) if v >= 0 else f"( ~ {_plain(-v)} )"
-    if tag == "in":
-        return names[int(a[1])]  # type: ignore[arg-type]
-    if tag == "neg":
-        return f"( ~ {_function_fll(a[1], names, issues, span)} )"  # type: ignore[arg-type]
     if tag == "call":
-        fn = str(a[1])
-        args = [_function_fll(x, names, issues, span) for x in a[2]]  # type: ignore[union-attr, arg-type]
-        if fn in ("min", "max", "clip"):
-            issues.error(span, f"'{fn}' cannot be exported: pyfuzzylite's {fn} takes numbers, not the arrays it "
-                         "evaluates (not mapped)", once=False)
-        return f"{'fabs' if fn == 'abs' else fn}( {' , '.join(args)} )"
-    left = _function_fll(a[2], names, issues, span)  # type: ignore[arg-type]
-    right = _function_fll(a[3], names, issues, span)  # type: ignore[arg-type]
-    return f"( {left} {a[1]} {right} )"
+        args = [_floatify(x) for x in a[2]]  # type: ignore[union-attr, arg-type]
+        if (a[1] in _HALF and _is_bool(args[0])) or (a[1] in _FN2.values() and all(map(_is_bool, args))):
+            args[0] = ("bin", "*", args[0], ("num", 1.0))
+        return ("call", a[1], tuple(args))
+    if tag == "neg":
+        arg = _floatify(a[1])  # type: ignore[arg-type]
+        return ("neg", ("bin", "*", arg, ("num", 1.0)) if _is_bool(arg) else arg)
+    if tag == "bin":
+        left, right = _floatify(a[2]), _floatify(a[3])  # type: ignore[arg-type]
+        if a[1] in ("+", "-") and _is_bool(left) and _is_bool(right):
+            right = ("bin", "*", right, ("num", 1.0))
+        return ("bin", a[1], left, right)
+    return a
+
+
+def _function_fll(a: AST, names: list[str], issues: Issues, span: Span | None, outs: list[str] | None = None,
+                  x: int | None = None) -> str:
+    """An expression as a FuzzyLite Function formula (``outs``: the outputs' names; ``x``: the
+    output a fn term belongs to, written as FuzzyLite's ``x``)."""
+    def text(n: AST) -> str:
+        tag = n[0]
+        if tag == "num":
+            v = float(n[1])  # type: ignore[arg-type]
+            return _plain(v) if v >= 0 else f"( ~ {_plain(-v)} )"
+        if tag == "in":
+            return names[int(n[1])]  # type: ignore[arg-type]
+        if tag == "out":
+            return "x" if n[1] == x else (outs or [])[int(n[1])]  # type: ignore[arg-type]
+        if tag == "neg":
+            return f"( ~ {text(n[1])} )"  # type: ignore[arg-type]
+        if tag == "call":
+            fn = str(n[1])
+            args = [text(y) for y in n[2]]  # type: ignore[union-attr, arg-type]
+            if fn in ("min", "max", "clip"):
+                issues.error(span, f"'{fn}' cannot be exported: pyfuzzylite's {fn} takes numbers, not the arrays it "
+                             "evaluates (not mapped)", once=False)
+            return f"{'fabs' if fn == 'abs' else fn}( {' , '.join(args)} )"
+        return f"( {text(n[2])} {n[1]} {text(n[3])} )"  # type: ignore[arg-type]
+
+    return text(_floatify(a))
 
 
 def _ante_fll(a: ir.Antecedent, e: Engine) -> tuple[str, int]:
@@ -973,6 +1121,10 @@ def _ante_fll(a: ir.Antecedent, e: Engine) -> tuple[str, int]:
         inp = e.inputs[a.input]
         words = (["not"] if a.negated else []) + list(getattr(a, "hedges", ())) + [inp.terms[a.term].name]
         return f"{inp.name} is {' '.join(words)}", 3
+    if isinstance(a, ir.IsOut):  # FuzzyLite's chaining reads the same degrees
+        out = e.outputs[a.output]
+        words = (["not"] if a.negated else []) + list(a.hedges) + [out.term_names()[a.term]]
+        return f"{out.name} is {' '.join(words)}", 3
     if isinstance(a, ir.Always):
         return f"{e.inputs[0].name} is any", 3
     if isinstance(a, ir.NotA):  # only `not always` is left after nnf
@@ -1041,6 +1193,11 @@ def write_fll(e: Engine, issues: Issues) -> str:
                 issues.error(span, f"FuzzyLite's rules read '{word}' as a keyword, hedge or function: rename {of} to "
                              "export it", once=False)
     names = [i.name for i in e.inputs]
+    outs = [o.name for o in e.outputs]
+    functions = [t.span for o in e.outputs for t in [*o.terms, *o.mterms] if t.expr is not None]
+    if functions and "x" in names + outs:
+        issues.error(functions[0], "FuzzyLite's Function terms reserve the name 'x' (the point of a Mamdani output's "
+                     "range, a rule's activation degree): rename the variable 'x' to export this engine")
     lines = [f"# {note}" for note in e.notes]
     lines.append(f"Engine: {e.name}")
     for inp in e.inputs:
@@ -1064,11 +1221,19 @@ def write_fll(e: Engine, issues: Issues) -> str:
                   f"  lock-range: {'true' if out.locked else 'false'}", f"  aggregation: {agg}",
                   f"  defuzzifier: {dz}", f"  default: {fmt(default)}", "  lock-previous: false"]
         if out.kind != "tsk":
-            lines += [f"  term: {term_fll(t)}" for t in out.mterms]
+            k = e.outputs.index(out)
+            for t in out.mterms:
+                if t.expr is None:
+                    lines.append(f"  term: {term_fll(t)}")
+                    continue
+                formula = _function_fll(t.expr, names, issues, t.span, outs, k)
+                if t.height != 1.0:  # FuzzyLite's Function has no height
+                    formula = f"{_plain(t.height)} * ( {formula} )"
+                lines.append(f"  term: {t.name} Function {formula}")
             continue
         for t in out.terms:
             if t.expr is not None:
-                lines.append(f"  term: {t.name} Function {_function_fll(t.expr, names, issues, t.span)}")
+                lines.append(f"  term: {t.name} Function {_function_fll(t.expr, names, issues, t.span, outs)}")
             elif t.constant:
                 lines.append(f"  term: {t.name} Constant {fmt(t.const)}")
             else:
@@ -1089,6 +1254,13 @@ def write_fll(e: Engine, issues: Issues) -> str:
                 issues.error(r.span, "an engine without inputs cannot say 'always' in FLL")
                 continue
             groups = _carried_hedges(r.consequents)
+            reads = {(c.output, c.term) for c in chained(r.antecedent)}
+            if any((k, j) in reads for g in groups[:-1] for k, j, _ in g):
+                issues.error(r.span, "the rule's consequent hedges need it written as several FuzzyLite rules (FuzzyLite "
+                             "applies the hedges of a rule's earlier conclusions to its later ones), and its condition "
+                             "reads a term that one of them concludes: the later ones would read it (not mapped)",
+                             once=False)
+                continue
             if len(groups) > 1 and b.activation.kind != "general":
                 issues.error(r.span, "the rule's consequent hedges cannot be written as one FuzzyLite rule (FuzzyLite "
                              "applies the hedges of a rule's earlier conclusions to its later ones) nor as several "

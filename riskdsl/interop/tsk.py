@@ -11,9 +11,12 @@ their format.
 An :class:`Engine` is always in riskdsl's terms: membership kinds and parameters as in
 docs/language.md (with their ``height``), antecedents as :mod:`riskdsl.lang.ir` nodes
 (:class:`~riskdsl.lang.ir.IsIdx` with its hedges, ``AndA``, ``OrA``, ``NotA``, ``Always``) whose
-input indices are the engine's, consequents ``(output, term, hedges)`` indices into the engine's
-outputs. An output is Takagi-Sugeno (terms :class:`OutTerm`: an affine function of the inputs or
-an expression over them), Tsukamoto or Mamdani (membership terms :class:`Term`).
+input indices are the engine's, and :class:`~riskdsl.lang.ir.IsOut` (FuzzyLite's chaining: a
+condition on the degree the earlier rules gave an output's term) whose output indices are the
+engine's; consequents ``(output, term, hedges)`` indices into the engine's outputs. An output is
+Takagi-Sugeno (terms :class:`OutTerm`: an affine function of the inputs or an expression over
+them and the outputs before it), Tsukamoto or Mamdani (membership terms :class:`Term`; a Mamdani
+output's may be ``fn``, an expression of the output's own value).
 """
 
 from __future__ import annotations
@@ -48,8 +51,10 @@ HEDGES = ("not", "very", "somewhat", "extremely", "seldom")
 TSUKAMOTO_KINDS = ("ramp", "sigmoid", "sshape", "zshape", "concave", "arc")
 MAMDANI = ir.MAMDANI
 
-# A Takagi-Sugeno expression over the inputs: ("num", v) | ("in", i) | ("neg", a) |
-# ("bin", op, a, b) with op in + - * / ^ | ("call", fn, (args...)) with fn a riskdsl function.
+# An expression: ("num", v) | ("in", i) | ("out", k) | ("neg", a) | ("bin", op, a, b) with op in
+# + - * / ^ | ("call", fn, (args...)) with fn a riskdsl function. ("out", k) is engine output k's
+# value: in a Takagi-Sugeno value, an output declared before the value's own (FuzzyLite
+# defuzzifies them in turn); in a Mamdani output's fn term, the output itself (FuzzyLite's x).
 AST = tuple[Union[str, float, int, "AST", tuple["AST", ...]], ...]
 
 
@@ -58,13 +63,16 @@ AST = tuple[Union[str, float, int, "AST", tuple["AST", ...]], ...]
 
 @dataclass
 class Term:
-    """A membership term ``kind(params) [height h]`` (an input's, a Mamdani or Tsukamoto output's)."""
+    """A membership term ``kind(params) [height h]`` (an input's, a Mamdani or Tsukamoto output's);
+    kind ``fn`` (a Mamdani output's, FuzzyLite's Function term) has no params and ``expr``, an
+    :data:`AST` reading the output itself as ``("out", k)`` and numbers."""
 
     name: str
     kind: str
     params: tuple[float, ...]
     span: Span | None = None
     height: float = 1.0
+    expr: AST | None = None
 
 
 @dataclass
@@ -99,6 +107,9 @@ class OutTerm:
         if self.expr is not None:
             return set(ast_inputs(self.expr))
         return {i for i, c in enumerate(self.coeffs) if c}
+
+    def reads_outputs(self) -> list[int]:
+        return ast_outputs(self.expr) if self.expr is not None else []
 
 
 @dataclass
@@ -265,13 +276,13 @@ def _string(text: str) -> str:
     return f'"{out}"'
 
 
-def ast_inputs(a: AST) -> list[int]:
-    """The inputs an expression reads, in order of first use."""
+def ast_inputs(a: AST, tag_read: str = "in") -> list[int]:
+    """The inputs an expression reads, in order of first use (``tag_read="out"``: the outputs)."""
     out: list[int] = []
 
     def walk(n: AST) -> None:
         tag = n[0]
-        if tag == "in":
+        if tag == tag_read:
             if n[1] not in out:
                 out.append(int(n[1]))  # type: ignore[arg-type]
         elif tag == "neg":
@@ -287,12 +298,18 @@ def ast_inputs(a: AST) -> list[int]:
     return out
 
 
-def ast_text(a: AST, names: list[str]) -> str:
-    """An expression in .risk syntax, parenthesised exactly where its tree needs it."""
-    return _ast(a, names)[0]
+def ast_outputs(a: AST) -> list[int]:
+    """The outputs an expression reads (``("out", k)``), in order of first use."""
+    return ast_inputs(a, "out")
 
 
-def _ast(a: AST, names: list[str]) -> tuple[str, int]:
+def ast_text(a: AST, names: list[str], outs: list[str] | None = None) -> str:
+    """An expression in .risk syntax, parenthesised exactly where its tree needs it (``names``:
+    the inputs', ``outs``: the outputs')."""
+    return _ast(a, names, outs or [])[0]
+
+
+def _ast(a: AST, names: list[str], outs: list[str]) -> tuple[str, int]:
     # Precedences of the .risk grammar: sum 1, product 2, unary minus 3, power 4, primary 5.
     tag = a[0]
     if tag == "num":
@@ -300,13 +317,15 @@ def _ast(a: AST, names: list[str]) -> tuple[str, int]:
         return (fmt(v), 5) if v >= 0 or math.isnan(v) else (f"-{fmt(-v)}", 3)
     if tag == "in":
         return names[int(a[1])], 5  # type: ignore[arg-type]
+    if tag == "out":
+        return outs[int(a[1])], 5  # type: ignore[arg-type]
     if tag == "neg":
-        t, p = _ast(a[1], names)  # type: ignore[arg-type]
+        t, p = _ast(a[1], names, outs)  # type: ignore[arg-type]
         return f"-{t if p >= 3 else f'({t})'}", 3
     if tag == "call":
-        return f"{a[1]}({', '.join(_ast(x, names)[0] for x in a[2])})", 5  # type: ignore[union-attr, arg-type]
+        return f"{a[1]}({', '.join(_ast(x, names, outs)[0] for x in a[2])})", 5  # type: ignore[union-attr, arg-type]
     op = str(a[1])
-    (lt, lp), (rt, rp) = _ast(a[2], names), _ast(a[3], names)  # type: ignore[arg-type]
+    (lt, lp), (rt, rp) = _ast(a[2], names, outs), _ast(a[3], names, outs)  # type: ignore[arg-type]
     if op in "+-":
         return f"{lt if lp >= 1 else f'({lt})'} {op} {rt if rp > 1 else f'({rt})'}", 1
     if op in "*/":
@@ -393,30 +412,36 @@ def settle_outputs(e: Engine, issues: Issues, *, symmetric: bool, tool: str) -> 
 _PREC = {ir.OrA: 1, ir.AndA: 2}
 
 
-def antecedent_text(a: ir.Antecedent, inputs: list[Input]) -> str:
+def antecedent_text(a: ir.Antecedent, inputs: list[Input], outputs: list[Output] | None = None) -> str:
     """An antecedent in .risk syntax: ``not`` tightest, then ``and``, then ``or``; parentheses
     keep the tree exactly as it is (a right operand of the same operator is parenthesised)."""
-    return _ante(a, inputs)[0]
+    return _ante(a, inputs, outputs or [])[0]
 
 
-def proposition_text(a: ir.IsIdx, inputs: list[Input]) -> str:
-    inp = inputs[a.input]
-    words = (["not"] if a.negated else []) + list(a.hedges) + [inp.terms[a.term].name]
-    return f"{inp.name} is {' '.join(words)}"
+def proposition_text(a: ir.IsIdx | ir.IsOut, inputs: list[Input], outputs: list[Output] | None = None) -> str:
+    if isinstance(a, ir.IsOut):
+        assert outputs is not None
+        out = outputs[a.output]
+        name, term = out.name, out.term_names()[a.term]
+    else:
+        inp = inputs[a.input]
+        name, term = inp.name, inp.terms[a.term].name
+    words = (["not"] if a.negated else []) + list(a.hedges) + [term]
+    return f"{name} is {' '.join(words)}"
 
 
-def _ante(a: ir.Antecedent, inputs: list[Input]) -> tuple[str, int]:
-    if isinstance(a, ir.IsIdx):
-        return proposition_text(a, inputs), 3
+def _ante(a: ir.Antecedent, inputs: list[Input], outputs: list[Output]) -> tuple[str, int]:
+    if isinstance(a, ir.IsIdx | ir.IsOut):
+        return proposition_text(a, inputs, outputs), 3
     if isinstance(a, ir.Always):
         return "always", 3
     if isinstance(a, ir.NotA):
-        text, prec = _ante(a.arg, inputs)
+        text, prec = _ante(a.arg, inputs, outputs)
         return f"not {text if prec == 3 else f'({text})'}", 3
     assert isinstance(a, ir.AndA | ir.OrA)
     prec = _PREC[type(a)]
-    left, lp = _ante(a.left, inputs)
-    right, rp = _ante(a.right, inputs)
+    left, lp = _ante(a.left, inputs, outputs)
+    right, rp = _ante(a.right, inputs, outputs)
     word = "and" if isinstance(a, ir.AndA) else "or"
     return f"{left if lp >= prec else f'({left})'} {word} {right if rp > prec else f'({right})'}", prec
 
@@ -431,6 +456,17 @@ def antecedent_inputs(a: ir.Antecedent) -> set[int]:
     return set()
 
 
+def chained(a: ir.Antecedent) -> list[ir.IsOut]:
+    """The conditions on output terms (FuzzyLite's chaining) of an antecedent, left to right."""
+    if isinstance(a, ir.IsOut):
+        return [a]
+    if isinstance(a, ir.NotA):
+        return chained(a.arg)
+    if isinstance(a, ir.AndA | ir.OrA):
+        return chained(a.left) + chained(a.right)
+    return []
+
+
 def uses_connective(a: ir.Antecedent, kind: type) -> bool:
     if isinstance(a, kind):
         return True
@@ -441,11 +477,11 @@ def uses_connective(a: ir.Antecedent, kind: type) -> bool:
     return False
 
 
-def affine_text(t: OutTerm, inputs: list[Input]) -> str:
+def affine_text(t: OutTerm, inputs: list[Input], outputs: list[Output] | None = None) -> str:
     """``c1 * x1 + c2 * x2 + c0`` in the order FuzzyLite sums it (zero coefficients left out,
     a negative one written as a subtraction: the same float either way)."""
     if t.expr is not None:
-        return ast_text(t.expr, [i.name for i in inputs])
+        return ast_text(t.expr, [i.name for i in inputs], [o.name for o in outputs or []])
     parts: list[str] = []
     for c, inp in zip(t.coeffs, inputs):
         if c == 0:
@@ -462,8 +498,10 @@ def affine_text(t: OutTerm, inputs: list[Input]) -> str:
     return " ".join(parts)
 
 
-def term_text(t: Term) -> str:
+def term_text(t: Term, outputs: list[Output] | None = None) -> str:
     height = f" height {fmt(t.height)}" if t.height != 1.0 else ""
+    if t.expr is not None:  # fn(EXPR) of a Mamdani output (``outputs``: the engine's)
+        return f"{t.name} = fn({ast_text(t.expr, [], [o.name for o in outputs or []])}){height}"
     return f"{t.name} = {t.kind}({', '.join(fmt(p) for p in t.params)}){height}"
 
 
@@ -543,10 +581,10 @@ def risk_text(e: Engine, header: str) -> str:
             lines.append(f"  output {out.name} [{fmt(out.lo)}, {fmt(out.hi)}] default {fmt(out.default)}{clip} {{")
             if out.kind == "tsk":
                 for ot in out.terms:
-                    lines.append(f"    {ot.name} = {affine_text(ot, e.inputs)}")
+                    lines.append(f"    {ot.name} = {affine_text(ot, e.inputs, e.outputs)}")
             else:
                 for t in out.mterms:
-                    lines.append(f"    {term_text(t)}")
+                    lines.append(f"    {term_text(t, e.outputs)}")
             lines.append("  }")
         lines.append("  rules {")
         for r in b.rules:
@@ -555,7 +593,7 @@ def risk_text(e: Engine, header: str) -> str:
                 out = e.outputs[k]
                 cons.append(f"{out.name} is {' '.join([*hedges, out.term_names()[j]])}")
             weight = f" weight {fmt(r.weight)}" if r.weight != 1.0 else ""
-            lines.append(f"    {antecedent_text(r.antecedent, e.inputs)} => {', '.join(cons)}{weight}")
+            lines.append(f"    {antecedent_text(r.antecedent, e.inputs, e.outputs)} => {', '.join(cons)}{weight}")
         lines += ["  }", "}"]
     lines.append("")
     return "\n".join(lines)
@@ -715,22 +753,63 @@ def make_blocks(e: Engine, raw: list[Block], issues: Issues, tool: str) -> None:
                                  "defuzzifier per block (not mapped)")
             name = b.name if len(sigs) == 1 else (f"{b.name}_{sig[1]}" if b.name else "")
             out_blocks.append(Block(name, sorted(outs), rules, b.and_op, b.or_op, b.implication, b.activation, b.span))
+    def reads(b: Block, k: int) -> bool:  # whether block b's rules or values read output k
+        return any(c.output == k for r in b.rules for c in chained(r.antecedent)) or any(
+            k in t.reads_outputs() for o in b.outputs for t in e.outputs[o].terms)
+
     for k in range(len(e.outputs)):
         if k in concluded:
             continue
-        home = next((b for b in out_blocks if signature(b.outputs[0]) == signature(k)), None)
+        fits = [b for b in out_blocks if signature(b.outputs[0]) == signature(k)]
+        home = next((b for b in fits if reads(b, k)), fits[0] if fits else None)
         if home is None:
             issues.error(e.outputs[k].span, f"output '{e.outputs[k].name}' is concluded by no rule and no block has "
                          "its defuzzifier: a riskdsl block needs rules (not mapped)")
         else:
             home.outputs = sorted([*home.outputs, k])
     for b in out_blocks:
+        _check_reads(e, b, issues, tool)
         if b.defuzz(e) in MAMDANI and b.implication == "none":
             issues.error(b.span, f"the rule block{f' {b.name!r}' if b.name else ''} concludes a Mamdani output and has "
                          f"no implication ({tool} fails on it)")
     if not out_blocks:
         issues.error(e.span, "the engine has no rule that concludes an output")
     e.blocks = out_blocks
+
+
+def _check_reads(e: Engine, b: Block, issues: Issues, tool: str) -> None:
+    """A riskdsl condition reads the terms of its own block's outputs, under General activation;
+    a riskdsl value reads its block's outputs declared before its own (the importers check the
+    order and the kinds): what a block of an imported engine cannot say is an error here."""
+    def why(k: int) -> str:
+        o, mine = e.outputs[k], e.outputs[b.outputs[0]]
+        if (o.kind, o.defuzz, o.resolution, o.aggregation) != (mine.kind, mine.defuzz, mine.resolution, mine.aggregation):
+            return (f"'{o.name}' is a {o.kind} output with {o.defuzz}" + (f" {o.resolution}, aggregation "
+                    f"{o.aggregation}" if o.kind == "mamdani" else "") + f"; this block's outputs are {mine.kind} "
+                    f"with {mine.defuzz}" + (f" {mine.resolution}, aggregation {mine.aggregation}"
+                                             if mine.kind == "mamdani" else ""))
+        return f"'{o.name}' is concluded in another rule block, which concludes no output of this one"
+
+    for r in b.rules:
+        for c in chained(r.antecedent):
+            o = e.outputs[c.output]
+            if c.output not in b.outputs:
+                issues.error(c.span, f"the condition reads output '{o.name}', which lands in another riskdsl block "
+                             f"than this rule ({why(c.output)}; riskdsl has one defuzzifier per block and joins the "
+                             "rule blocks that conclude a common output): a condition reads the terms of its own "
+                             "block's outputs (not mapped)")
+            elif b.activation.kind != "general":
+                issues.error(c.span, f"the condition reads output '{o.name}' (the degrees the rules before it gave its "
+                             f"terms) in a rule block whose activation is {b.activation.kind}: {tool} computes every "
+                             "rule's degree there before any rule concludes, and riskdsl reads earlier conclusions "
+                             "under General activation only (not mapped)")
+    for k in b.outputs:
+        for t in e.outputs[k].terms:
+            for m in t.reads_outputs():
+                if m not in b.outputs:
+                    issues.error(t.span, f"term '{t.name}' of output '{e.outputs[k].name}' reads output "
+                                 f"'{e.outputs[m].name}', which lands in another riskdsl block ({why(m)}): a riskdsl "
+                                 "value reads the outputs of its own block (not mapped)")
 
 
 # --------------------------------------------------------------------------- export: blocks of a model
@@ -827,24 +906,27 @@ def _affine(e: ir.Expr, lookup: Lookup, n: int) -> tuple[list[float], float]:
     raise _NotAffine
 
 
-def _expr_ast(e: ir.Expr, lookup: Lookup) -> AST:
-    """``e`` as an :data:`AST` over the inputs (params by their default); _NotAffine when it
-    reads anything else."""
+def _expr_ast(e: ir.Expr, lookup: Lookup, outs: dict[str, int] | None = None) -> AST:
+    """``e`` as an :data:`AST` over the inputs (params by their default) and the outputs whose
+    keys ``outs`` maps to engine outputs; _NotAffine when it reads anything else."""
     if isinstance(e, ir.Num):
         return ("num", e.value)
     if isinstance(e, ir.Name | ir.Var | ir.Attr):
         idx, value = lookup(e)
         if idx is not None:
             return ("in", idx)
+        name = e.key if isinstance(e, ir.Var) else e.ident.name if isinstance(e, ir.Name) else ""
+        if outs and name in outs:
+            return ("out", outs[name])
         if value is None:
             raise _NotAffine
         return ("num", value)
     if isinstance(e, ir.Neg):
-        return ("neg", _expr_ast(e.arg, lookup))
+        return ("neg", _expr_ast(e.arg, lookup, outs))
     if isinstance(e, ir.BinOp):
-        return ("bin", e.op, _expr_ast(e.left, lookup), _expr_ast(e.right, lookup))
+        return ("bin", e.op, _expr_ast(e.left, lookup, outs), _expr_ast(e.right, lookup, outs))
     if isinstance(e, ir.Call):
-        return ("call", e.fn, tuple(_expr_ast(a, lookup) for a in e.args))
+        return ("call", e.fn, tuple(_expr_ast(a, lookup, outs) for a in e.args))
     raise _NotAffine
 
 
@@ -951,7 +1033,11 @@ def block_engine(model: ir.Model, block: str | None, issues: Issues, fmt_name: s
                     return None, params[x.ident.name]
             return None, None
 
-        def term_of(x: ir.Expr, what: str, name: str, span: Span | None) -> OutTerm | None:
+        out_keys = {key: len(e.outputs) + k for k, fo in enumerate(step.outputs)  # resolved and as written
+                    for key in (fo.key, _local_name(fo.key))}
+
+        def term_of(x: ir.Expr, what: str, name: str, span: Span | None,
+                    out_keys: dict[str, int] = out_keys) -> OutTerm | None:
             n = len(e.inputs)
             try:
                 c, k = _affine(x, lookup, n)
@@ -962,10 +1048,10 @@ def block_engine(model: ir.Model, block: str | None, issues: Issues, fmt_name: s
             except _NotAffine:
                 pass
             try:
-                return OutTerm(name, (0.0,) * n, 0.0, span, _expr_ast(x, lookup))
+                return OutTerm(name, (0.0,) * n, 0.0, span, _expr_ast(x, lookup, out_keys))
             except _NotAffine:
-                issues.error(x.span, f"{what} reads more than the block's inputs and params: {fmt_name} consequents "
-                             "are functions of the engine's inputs (not mapped)")
+                issues.error(x.span, f"{what} reads more than the block's inputs, params and outputs: {fmt_name} "
+                             "consequents are functions of the engine's inputs and outputs (not mapped)")
                 return None
 
         mamdani = step.defuzz in MAMDANI
@@ -974,7 +1060,9 @@ def block_engine(model: ir.Model, block: str | None, issues: Issues, fmt_name: s
         by_span: list[dict[Span, int]] = []
         for fo in step.outputs:
             kind = "mamdani" if mamdani else ("tsukamoto" if fo.terms else "tsk")
-            mterms = [Term(t.ident.name, t.mf.kind, t.mf.params, t.mf.span, float(getattr(t.mf, "height", 1.0)))
+            own = {"$y": len(e.outputs)}
+            mterms = [Term(t.ident.name, t.mf.kind, t.mf.params, t.mf.span, float(getattr(t.mf, "height", 1.0)),
+                           None if t.mf.expr is None else _expr_ast(t.mf.expr, lookup, own))
                       for t in fo.terms]
             e.outputs.append(Output(_local_name(fo.key), fo.lo, fo.hi, fo.default, [], fo.clip, fo.span, None, kind,
                                     mterms, step.defuzz, step.resolution, step.aggregation))
@@ -1012,7 +1100,7 @@ def block_engine(model: ir.Model, block: str | None, issues: Issues, fmt_name: s
             for k, j, hedges in r.fuzzy:
                 cons.append((first + k, j, tuple(hedges)))
             if cons:
-                rules.append(Rule(_reindex(r.antecedent, index), cons, r.weight, r.span))
+                rules.append(Rule(_reindex(r.antecedent, index, first), cons, r.weight, r.span))
         name = re.sub(r"[^A-Za-z0-9_]", "_", step.name)
         e.blocks.append(Block(name, list(range(first, len(e.outputs))), rules, step.and_op, step.or_op,
                               step.implication, step.activation, step.span))
@@ -1031,14 +1119,17 @@ def block_engine(model: ir.Model, block: str | None, issues: Issues, fmt_name: s
 FisInputKey = tuple[float, float, tuple[tuple[str, str, tuple[float, ...], float], ...], str]
 
 
-def _reindex(a: ir.Antecedent, index: list[int]) -> ir.Antecedent:
-    """An antecedent of a block with the engine's input indices."""
+def _reindex(a: ir.Antecedent, index: list[int], first: int) -> ir.Antecedent:
+    """An antecedent of a block with the engine's input indices (and output indices: the
+    block's outputs are the engine's from ``first`` on)."""
     if isinstance(a, ir.IsIdx):
         return ir.IsIdx(index[a.input], a.term, a.negated, a.span, tuple(getattr(a, "hedges", ())))
+    if isinstance(a, ir.IsOut):
+        return ir.IsOut(first + a.output, a.term, a.negated, a.span, a.hedges)
     if isinstance(a, ir.NotA):
-        return ir.NotA(_reindex(a.arg, index), a.span)
+        return ir.NotA(_reindex(a.arg, index, first), a.span)
     if isinstance(a, ir.AndA | ir.OrA):
-        return type(a)(_reindex(a.left, index), _reindex(a.right, index), a.span)
+        return type(a)(_reindex(a.left, index, first), _reindex(a.right, index, first), a.span)
     return a
 
 
@@ -1077,6 +1168,8 @@ def nnf(a: ir.Antecedent, and_op: str, or_op: str, negate: bool = False) -> ir.A
     """
     if isinstance(a, ir.IsIdx):
         return ir.IsIdx(a.input, a.term, a.negated != negate, a.span, tuple(getattr(a, "hedges", ())))
+    if isinstance(a, ir.IsOut):
+        return ir.IsOut(a.output, a.term, a.negated != negate, a.span, a.hedges)
     if isinstance(a, ir.Always):
         return ir.NotA(a, a.span) if negate else a
     if isinstance(a, ir.NotA):
@@ -1101,6 +1194,7 @@ def undual_message(fmt_name: str, and_op: str, or_op: str) -> str:
             f"and with and = {and_op}, or = {or_op} (not De Morgan duals) it cannot be pushed onto the terms")
 
 
-__all__ += ["DUALS", "HEDGES", "TSUKAMOTO_KINDS", "Undual", "affine_text", "antecedent_text", "ast_inputs", "ast_text",
+__all__ += ["DUALS", "HEDGES", "TSUKAMOTO_KINDS", "Undual", "affine_text", "antecedent_text", "ast_inputs",
+            "ast_outputs", "ast_text", "chained",
             "block_inputs", "block_names", "finish_import", "make_blocks", "name_scopes", "nnf", "proposition_text",
             "term_text", "undual_message", "valid_name"]
