@@ -246,12 +246,6 @@ def _oracle(text: str, values: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     return run_rows(engine, values)
 
 
-# Known riskdsl backend difference (riskdsl/compile/lower.py, reported to its owner): a Mamdani
-# output skips the grid points where a rule's term is 0, as if implication(d, 0) were 0, which
-# holds for degrees in [0, 1] only; `or = sum` (UnboundedSum) gives degrees above 1, and there
-# FuzzyLite's implication(d, 0) is not 0 (einstein at d = 2: 0/0 = NaN; bounded: d - 1). Engine
-# 23 has such a rule (`in0 is t1 or in1 is seldom any` = 2 where t1 is 1, einstein implication).
-# Strict: it fails loudly once the backend agrees, so that this mark goes.
 def _random_cases() -> list[object]:
     cases: list[object] = []
     for seed in range(25):
@@ -268,12 +262,30 @@ def test_random_engine_of_every_feature_agrees(kind: str, seed: int, tmp_path: p
     model = load_text(imported.text, tmp_path)
     engine = fl.FllImporter().from_string(text)
     n = 300 if "activation: General" in text else 40
-    values = points(engine, n, rng)
+    values = _defined(engine, points(engine, n, rng))
     assert_close(evaluate(model, values), _oracle(text, values))
     exported = export_fll(model.ir).text
     assert import_fll_text(exported, "exported.fll").text == imported.text
-    wide = points(fl.FllImporter().from_string(exported), n, rng, outside=0.5)
+    wide = _defined(engine, points(fl.FllImporter().from_string(exported), n, rng, outside=0.5))
     assert_close(evaluate(model, wide), _oracle(exported, wide))
+
+
+def _defined(engine: fl.Engine, values: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """``values`` without the points where one of pyfuzzylite's input terms is NaN at a number: a
+    SemiEllipse or Arc at its very end, where its sqrt(r^2 - (x - c)^2) rounds below 0 (riskdsl's
+    term is 0 there; docs/interop.md, Known differences). Only those terms, only at their ends."""
+    keep = np.ones(len(next(iter(values.values()))), dtype=bool)
+    for iv in engine.input_variables:
+        x = values[iv.name]
+        for t in iv.terms:
+            with np.errstate(all="ignore"):
+                bad = np.isnan(np.asarray(t.membership(np.clip(x, iv.minimum, iv.maximum)), dtype=float)) & ~np.isnan(x)
+            if bad.any():
+                assert isinstance(t, fl.SemiEllipse | fl.Arc), (iv.name, t)
+                ends = np.clip(np.array([t.start, t.end]), iv.minimum, iv.maximum)
+                assert np.isin(np.clip(x[bad], iv.minimum, iv.maximum), ends).all(), (iv.name, t, x[bad])
+                keep &= ~bad
+    return {k: v[keep] for k, v in values.items()}
 
 
 def test_the_random_engines_cover_every_feature() -> None:

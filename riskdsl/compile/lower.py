@@ -392,6 +392,16 @@ def fold(fn: str, args: tuple[Node, ...], meta: tuple[object, ...] = ()) -> Node
     return Op(fn, args, meta)
 
 
+def refold(n: Node) -> Node:
+    """``n`` with every subtree of constants folded (nodes built with ``Op`` rather than
+    :func:`fold`, as memberships and inverses are, may hold some once a degree is a constant):
+    no printer meets an operation on numbers (Python's ``1.0 / 0.0`` raises)."""
+    if not isinstance(n, Op):
+        return n
+    args = tuple(refold(a) for a in n.args)
+    return fold(n.fn, args, n.meta) if args != n.args or all(isinstance(a, Const) for a in args) else n
+
+
 def refs(n: Node) -> Iterator[str]:
     """The names ``n`` reads."""
     if isinstance(n, Ref):
@@ -645,6 +655,14 @@ def _s_curve(x: Node, s: float, e: float, rising: bool) -> Node:
     return _sel(x, "<=", Const(s), Const(1.0), _sel(x, "<", Const(mid), Op("sub", (Const(1.0), low)), inner))
 
 
+def _root(r: float, c: float, x: Node) -> Node:
+    """FuzzyLite's ``sqrt(r^2 - (x - c)^2)`` (its value, to the bit), but 0 where rounding takes
+    the difference below 0 at the circle's ends (semiellipse(-0.61, 1.158) was NaN at 1.158:
+    -1.1e-16). Where it rounds above 0 instead, the end is ~1e-8, as in FuzzyLite (sqrt of the
+    rounding error): exactly 0 only strictly outside. NaN where x is."""
+    return Op("sqrt", (Op("max", (Const(0.0), Op("sub", (Const(r * r), Op("sq", (Op("sub", (x, Const(c))),)))))),))
+
+
 def _nan_of(node: Node, x: Node) -> Node:
     """``node`` made NaN where ``x`` is: a select (np.where, ?:) forgets that x was NaN."""
     return Op("add", (node, Op("mul", (Const(0.0), x))))
@@ -722,7 +740,7 @@ def _shape(kind: str, p: tuple[float, ...], x: Node, lo: float, hi: float, scale
         s, e = p
         r = e - s
         c = s + r
-        circle = Op("div", (Op("sqrt", (Op("sub", (Const(r * r), Op("sq", (Op("sub", (x, Const(c))),)))),)), Const(abs(r))))
+        circle = Op("div", (_root(r, c, x), Const(abs(r))))
         if s < e:
             v = _sel(x, ">=", Const(s), _sel(x, "<=", Const(c), circle, Const(1.0)), Const(0.0))
         else:
@@ -732,7 +750,7 @@ def _shape(kind: str, p: tuple[float, ...], x: Node, lo: float, hi: float, scale
         s, e = min(p), max(p)
         r = (e - s) / 2.0
         c = s + r
-        half = Op("div", (Op("sqrt", (Op("sub", (Const(r * r), Op("sq", (Op("sub", (x, Const(c))),)))),)), Const(r)))
+        half = Op("div", (_root(r, c, x), Const(r)))
         return _nan_of(_sel(x, ">=", Const(s), _sel(x, "<=", Const(e), half, Const(0.0)), Const(0.0)), x)
     if kind == "binary":
         start, direction = p
@@ -889,7 +907,7 @@ class _Lowerer:
 
     def bind(self, binds: list[Bind], hint: str, node: Node, comment: str, key: str | None = None) -> Ref:
         name = self.names(hint)
-        binds.append(Bind("def", name, node, comment))
+        binds.append(Bind("def", name, refold(node), comment))
         if key is not None:
             self.idents[key] = name
             self.keyed.append((key, Ref(name)))

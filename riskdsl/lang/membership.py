@@ -113,14 +113,17 @@ def _in_order(names: tuple[str, ...], strict: bool = False, spans: tuple[tuple[i
     return check
 
 
-def _apart(what: str) -> Callable[[tuple[float, ...]], str | None]:
-    """``p[0] != p[1]`` (either order), their distance computable and squarable."""
+def _apart(what: str, circle: bool = False) -> Callable[[tuple[float, ...]], str | None]:
+    """``p[0] != p[1]`` (either order), their distance computable and squarable (and, for a
+    ``circle``, its square not 0: sqrt(r^2 - (x - c)^2) / r would be 0 at the top)."""
     def check(p: tuple[float, ...]) -> str | None:
         if p[0] == p[1]:
             return f"{what} must differ, got {_fmt(p[0])} twice"
         r = p[1] - p[0]
         if not math.isfinite(r * r):
             return f"{what} are too far apart: ({_fmt(p[1])} - {_fmt(p[0])})^2 overflows"
+        if circle and r * r == 0.0:
+            return f"{what} are too close: ({_fmt(p[1])} - {_fmt(p[0])})^2 underflows to 0"
         return None
 
     return check
@@ -132,6 +135,8 @@ def _semiellipse_check(p: tuple[float, ...]) -> str | None:
     r = (p[1] - p[0]) / 2.0
     if not math.isfinite(r * r):
         return f"start and end are too far apart: the radius {_fmt(r)} squared overflows"
+    if r * r == 0.0:
+        return f"start and end are too close: the radius {_fmt(r)} squared underflows to 0"
     return None
 
 
@@ -207,7 +212,7 @@ KINDS: dict[str, MfKind] = {
     "sigprod": MfKind(("left", "rising", "falling", "right"),
                       "product of sigmoids (SigmoidProduct): s(rising, left) s(falling, right)", lambda p: None),
     "arc": MfKind(("start", "end"), "quarter circle (Arc): 0 at start, 1 at end and beyond, either direction",
-                  _apart("start and end")),
+                  _apart("start and end", circle=True)),
     "semiellipse": MfKind(("start", "end"), "half ellipse (SemiEllipse) over [start, end], 1 at its middle",
                           _semiellipse_check),
     "binary": MfKind(("start", "direction"), "step (Binary): 1 for x >= start (direction 1) or x <= start (-1)",
