@@ -316,3 +316,31 @@ fis f {
     np.testing.assert_allclose(ours[:-1], theirs, rtol=0, atol=1e-12)
     assert math.isnan(ours[-1])
     assert not np.isnan(ours[:-1]).any()  # at x = 0, seldom(2) is NaN: only b's cut is left
+
+
+def test_a_rule_of_constant_degree_0_in_every_backend(tmp_path: Path) -> None:
+    """A Tsukamoto rule whose degree is the constant 0 (`not always`, or a chained term no earlier
+    rule concluded): its inverse is folded at compile time (the printed 1.0 / 0.0 raised
+    ZeroDivisionError in the numpy evaluator); the default where nothing else fires."""
+    model = _load(tmp_path, "z", """signal x
+fis t {
+  input x [0, 1] = x { lo = tri(0, 0.2, 0.4) }
+  output y [0, 1] default 0.5 { a = sigmoid(10, 0.5)  b = ramp(0, 1) }
+  output z [0, 1] default 0.25 { a = ramp(1, 0) }
+  rules {
+    not always => y is a
+    x is lo => y is b
+    y is a => z is a
+  }
+}
+""")
+    xs = np.array([0.1, 0.3, 0.6, math.nan])
+    want = {"t.y": [0.5, 0.5, 0.5, math.nan], "t.z": [0.25, 0.25, 0.25, 0.25]}
+    lib = build_c_library(model.ir, tmp_path / "c", "z", flags=("-O2", "-Wall", "-Wextra", "-Werror"))
+    f = casadi_expr.batch_function(model.ir, len(xs), outputs=list(want))
+    ca = f(x=xs.reshape(1, -1))
+    for backend, got in (("numpy", model.evaluator({"x": xs})), ("C", lib({"x": xs})),
+                         ("CasADi", {k: np.asarray(ca[k]).ravel() for k in want})):
+        for k, w in want.items():
+            ok, diff = _same(np.asarray(got[k], dtype=float), np.array(w), 1e-12)
+            assert ok, (backend, k, got[k])

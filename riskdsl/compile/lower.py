@@ -898,16 +898,23 @@ class _Lowerer:
     ranges: dict[str, tuple[float, float]] = field(default_factory=dict)  # block output key -> its range
     # The block being lowered, when its degrees can leave [0, 1]: 0, NaN where an input is NaN.
     zero: Ref | None = None
+    consts: dict[str, Const] = field(default_factory=dict)  # identifiers bound to a number
 
     def ref(self, key: str) -> Node:
-        return Ref(self.idents[key])
+        # A value known when compiling is read as that number: no printed operation is then on
+        # numbers only (Python's 0.0 / 0.0 raises where numpy's gives NaN).
+        name = self.idents[key]
+        return self.consts.get(name, Ref(name))
 
     def expr(self, e: ir.Expr) -> Node:
         return expr_node(e, self.ref)
 
     def bind(self, binds: list[Bind], hint: str, node: Node, comment: str, key: str | None = None) -> Ref:
         name = self.names(hint)
-        binds.append(Bind("def", name, refold(node), comment))
+        node = refold(node)
+        if isinstance(node, Const):
+            self.consts[name] = node
+        binds.append(Bind("def", name, node, comment))
         if key is not None:
             self.idents[key] = name
             self.keyed.append((key, Ref(name)))
@@ -915,6 +922,7 @@ class _Lowerer:
 
     def named(self, binds: list[Bind], hint: str, node: Node, comment: str, key: str) -> Ref | Const:
         """``node`` under ``key``: bound to a new name unless it is a name or a number."""
+        node = refold(node)
         if isinstance(node, Ref | Const):
             self.keyed.append((key, node))
             return node
@@ -923,6 +931,7 @@ class _Lowerer:
     def name(self, binds: list[Bind], hint: str, node: Node, comment: str) -> Ref | Const:
         """``node`` bound to a new name unless it is a name or a number (for readers that use
         it more than once)."""
+        node = refold(node)
         return node if isinstance(node, Ref | Const) else self.bind(binds, hint, node, comment)
 
     def hedged(self, m: Node, hedges: tuple[str, ...], binds: list[Bind], hint: str, comment: str) -> Node:
