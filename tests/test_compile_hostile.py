@@ -184,7 +184,10 @@ def test_sanitizers_on_edge_inputs_against_numpy(tmp_path: Path) -> None:
               "  if (riskdsl_off_score(64, cols, NULL, &obj, viol)) return 3;\n"
               "  printf(\"%.17g\\n\", obj);\n  return 0;\n}\n")
     (tmp_path / "driver.c").write_text(driver, encoding="utf-8")
-    flags = [*STRICT, "-O1", "-g", "-fsanitize=address,undefined", "-fno-sanitize-recover=all"]
+    # -g1: line tables only, which is what a sanitizer's report needs (file:line of every frame).
+    # Full -g spent half of this build (~22 of ~47 s, gcc 12) tracking where each variable of the
+    # generated eval_block lives; the code built and the checks inserted are the same.
+    flags = [*STRICT, "-O1", "-g1", "-fsanitize=address,undefined", "-fno-sanitize-recover=all"]
     done = subprocess.run([CC, *flags, "driver.c", "off.c", "-lm", "-o", "driver"], cwd=tmp_path,
                           capture_output=True, text=True)
     if done.returncode != 0 and "sanitize" in done.stderr:

@@ -41,16 +41,46 @@ def _rel(path: Path) -> str:
 _ENV = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
 
-def _check(path: Path) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "riskdsl", "check", _rel(path)], cwd=ROOT, env=_ENV,
+def _check(*paths: Path) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "riskdsl", "check", *map(_rel, paths)], cwd=ROOT, env=_ENV,
                           capture_output=True, text=True, timeout=120)
+
+
+def _one_by_one() -> dict[str, subprocess.CompletedProcess[str]]:
+    """``riskdsl check FILE`` for each bad file, one process each (in parallel)."""
+    with ThreadPoolExecutor(max_workers=max(2, os.cpu_count() or 2)) as pool:
+        return dict(zip((p.name for p in BAD_FILES), pool.map(_check, BAD_FILES)))
+
+
+def _split(run: subprocess.CompletedProcess[str]) -> dict[str, subprocess.CompletedProcess[str]] | None:
+    """A ``riskdsl check`` of every bad file at once, cut into each file's part of stderr: its
+    diagnostics and its own summary line ``FILE: N errors``, which ends it (test_check_several_files:
+    a check of several files prints each one's errors in turn). None when the cut fails."""
+    if "Traceback" in run.stderr:
+        return None
+    parts, pos = {}, 0
+    for path in BAD_FILES:
+        summary = re.compile(rf"^{re.escape(_rel(path))}: \d+ errors?\n", re.M).search(run.stderr, pos)
+        if summary is None:
+            return None
+        parts[path.name] = subprocess.CompletedProcess(run.args, run.returncode, run.stdout,
+                                                       run.stderr[pos:summary.end()])
+        pos = summary.end()
+    return parts if pos == len(run.stderr) else None
 
 
 @pytest.fixture(scope="module")
 def runs() -> dict[str, subprocess.CompletedProcess[str]]:
-    """``riskdsl check`` on every bad file, as real processes (in parallel: each takes ~0.3 s)."""
-    with ThreadPoolExecutor(max_workers=max(2, os.cpu_count() or 2)) as pool:
-        done = dict(zip((p.name for p in BAD_FILES), pool.map(_check, BAD_FILES)))
+    """``riskdsl check`` on every bad file, in a real process: one ``riskdsl check`` of all of them,
+    each file's part of its stderr compared with the file's golden (0.8 s; a process per file took
+    ~40 s of CPU, almost all of it starting Python and importing riskdsl 58 times). The exit status
+    is that of the whole check, 1 as for each file alone; a file that checked would print ``ok`` on
+    stdout, which every test requires to be empty. When the output cannot be cut (a crash), and to
+    regenerate the goldens (the stderr of each file's own check, as the module's doc says), every
+    file is checked in a process of its own."""
+    done = None if REGEN else _split(_check(*BAD_FILES))
+    if done is None:
+        done = _one_by_one()
     if REGEN:
         for path in BAD_FILES:
             path.with_suffix(".err").write_text(done[path.name].stderr, encoding="utf-8")
