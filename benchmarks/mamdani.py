@@ -34,7 +34,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 FLOOR = 3.0  # numpy / pyfuzzylite on 100k points (issue 12)
 ENGINES = ("mamdani/simple_dimmer", "mamdani/matlab/tipper", "mamdani/matlab/mam21", "mamdani/matlab/tank",
-           "mamdani/octave/investment_portfolio")
+           "mamdani/octave/investment_portfolio",
+           # chaining: rules read the degrees earlier rules gave an output's terms
+           "mamdani/simple_dimmer_chained", "mamdani/laundry")
 
 
 def median_s(fn: Callable[[], object], repeat: int) -> float:

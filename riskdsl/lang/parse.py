@@ -7,6 +7,7 @@ column, source line and caret, and what was expected in words rather than termin
 from __future__ import annotations
 
 import difflib
+import functools
 import gc
 import math
 import os
@@ -629,6 +630,20 @@ def parse_text(text: str, file: str) -> ir.Module:
         RiskSyntaxError: The text does not follow the grammar.
     """
     register_source(file, text)
+    if len(text) <= _CACHED_TEXT:
+        return _parse_cached(text, file)
+    with no_gc():
+        return _parse(text, file)
+
+
+# A model's `use`d files are parsed again by every load that reads them (the fuzz tests check
+# ~150 mutants of a file that uses two unchanged ones: 25 of their 41 s went to lark). The tree
+# is frozen, so equal (text, file) pairs share it; large texts are not kept (100k rules: 0.5 GB).
+_CACHED_TEXT = 256 * 1024
+
+
+@functools.lru_cache(maxsize=64)
+def _parse_cached(text: str, file: str) -> ir.Module:
     with no_gc():
         return _parse(text, file)
 
