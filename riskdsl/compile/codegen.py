@@ -24,15 +24,17 @@ import subprocess
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
-import jinja2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from riskdsl.compile import lower as lower_
 from riskdsl.lang import ir
 from riskdsl.lang.errors import EvalError, did_you_mean
+
+if TYPE_CHECKING:
+    import jinja2
 
 #: Points per block of the C batch entry (a multiple of every SIMD width up to AVX-512's 8 doubles).
 C_BLOCK = 8
@@ -691,6 +693,8 @@ def _cq(text: str) -> str:
 
 
 def _env() -> jinja2.Environment:
+    import jinja2  # only to write a module: every CLI command imports this file (0.12 s saved)
+
     env = jinja2.Environment(
         loader=jinja2.PackageLoader("riskdsl.compile", "templates"),
         undefined=jinja2.StrictUndefined,
