@@ -679,3 +679,15 @@ fis two {
     with pytest.raises(ImportError_, match="the rule's consequent hedges cannot be written as one FuzzyLite rule"):
         export_fll(load_text(risk.replace("defuzz = centroid", "defuzz = centroid\n  activation = first(2)"),
                              tmp_path, "first.risk").ir)
+
+
+def test_a_tsukamoto_term_concluded_twice_round_trips(tmp_path: pathlib.Path) -> None:
+    """riskdsl adds a Tsukamoto term's degrees, as FuzzyLite does under `aggregation: none`: the
+    export of such a block imports back (the reviewer's case was refused) and agrees."""
+    path = tmp_path / "t.risk"
+    path.write_text("signal s\nfis t {\n  input x [0, 1] = s { lo = lshoulder(0.2, 0.8)  hi = rshoulder(0.2, 0.8) }\n"
+                    "  output y [0, 10] { down = ramp(10, 0)  up = sshape(0, 10) }\n"
+                    "  rules { x is lo => y is down   x is hi => y is up  x is hi => y is down weight 0.3 }\n}\n",
+                    encoding="utf-8")
+    exported = export_fll(riskdsl.load(path).ir).text
+    agrees_and_round_trips(exported, tmp_path, 200)

@@ -344,3 +344,117 @@ fis t {
         for k, w in want.items():
             ok, diff = _same(np.asarray(got[k], dtype=float), np.array(w), 1e-12)
             assert ok, (backend, k, got[k])
+
+
+HAMACHER = """signal s
+signal t
+fis f {
+  defuzz = centroid
+  or = hamacher
+  input x [0, 1] = s { lo = lshoulder(0.2, 0.8) }
+  input y [0, 2] = t { mid = tri(0, 1, 2) }
+  output p [0, 1] default nan { low = tri(0, 0.25, 0.5)  high = tri(0.5, 0.75, 1) }
+  rules {
+    x is lo or y is very mid => p is seldom high
+    x is lo => p is low weight 0.5
+  }
+}
+"""
+HAMACHER_FLL = """Engine: f
+InputVariable: x
+  range: 0 1
+  lock-range: true
+  term: lo Triangle -inf 0.2 0.8
+InputVariable: y
+  range: 0 2
+  lock-range: true
+  term: mid Triangle 0 1 2
+OutputVariable: p
+  range: 0 1
+  lock-range: true
+  aggregation: Maximum
+  defuzzifier: Centroid 1000
+  default: nan
+  term: low Triangle 0 0.25 0.5
+  term: high Triangle 0.5 0.75 1
+RuleBlock: f
+  conjunction: AlgebraicProduct
+  disjunction: HamacherSum
+  implication: Minimum
+  activation: General
+  rule: if x is lo or y is very mid then p is seldom high
+  rule: if x is lo then p is low with 0.5
+"""
+
+
+def test_hamacher_rounding_above_1_counts_as_fuzzylite_does(tmp_path: Path) -> None:
+    """hamacher(1, 0.49) = 1 + 2^-52 and seldom of it is NaN from numbers alone (the reviewer's
+    case: riskdsl gave NaN at s = 0, t = 0.7, pyfuzzylite 0.25): `or = hamacher` blocks take
+    FuzzyLite's activated degree too."""
+    model = _load(tmp_path, "h", HAMACHER)
+    s = np.concatenate([[0.0, 0.0], np.linspace(0, 1, 41)])
+    t = np.concatenate([[0.7, 0.3], np.linspace(0, 2, 41)])
+    e = fl.FllImporter().from_string(HAMACHER_FLL)
+    e.input_variable("x").value, e.input_variable("y").value = s, t
+    e.process()
+    theirs = np.asarray(e.output_variable("p").value, dtype=float)
+    ok, diff = _same(model.evaluator({"s": s, "t": t})["f.p"], theirs, 1e-12)
+    assert ok, diff
+
+
+def test_a_nan_input_leaves_outputs_that_do_not_read_it(tmp_path: Path) -> None:
+    """In a block whose degrees can leave [0, 1], the NaN kept for NaN inputs is that of the
+    inputs each rule reads (semantics 2.8), not of every input of the block."""
+    model = _load(tmp_path, "n", """signal s
+signal t
+fis f {
+  or = sum
+  input x [0, 1] = s { hi = rshoulder(0.2, 0.8) }
+  input y [0, 1] = t { lo = lshoulder(0.2, 0.8) }
+  output o [0, 1] default 0.5 { a = 0.25  b = 0.75 }
+  output q [0, 1] { a = 0.25 }
+  rules { x is hi or x is hi => o is seldom a
+          x is hi => o is b weight 0.5
+          y is lo => q is a }
+}
+""")
+    out = model.evaluator({"s": np.array([1.0, math.nan]), "t": np.array([math.nan, 0.5])})
+    assert out["f.o"][0] == 0.75 and math.isnan(out["f.o"][1])  # seldom(2) is NaN: rule 1 counts as 0
+    assert math.isnan(out["f.q"][0]) and out["f.q"][1] == 0.25
+
+
+@pytest.mark.parametrize(("settings", "fn_risk", "fn_fll", "fl_settings"), [
+    ("aggregation = sum", "p - 0.5", "x - 0.5", ("UnboundedSum", "Minimum")),  # below 0: min(0, t) is t
+    ("implication = bounded", "2 * p", "2 * x", ("Maximum", "BoundedDifference")),  # above 1: bounded(0, t) > 0
+])
+def test_function_terms_beyond_0_and_1_in_every_backend(settings: str, fn_risk: str, fn_fll: str,
+                                                        fl_settings: tuple[str, str], tmp_path: Path) -> None:
+    """A function term is used as it is (FuzzyLite's own terms/function dips below 0): a cut at
+    degree 0 is then not empty, and C must not skip the rule (the reviewer's case: C gave 0.6
+    where numpy, CasADi and pyfuzzylite gave 0.909524)."""
+    model = _load(tmp_path, "f", f"""signal s
+fis f {{
+  defuzz = centroid
+  {settings}
+  input u [0, 1] = s {{ lo = lshoulder(0.2, 0.8)  hi = rshoulder(0.2, 0.8) }}
+  output p [0, 1] default nan {{ a = fn({fn_risk})  b = tri(0.3, 0.6, 0.9) }}
+  rules {{ u is lo => p is a   u is hi => p is b }}
+}}
+""")
+    fll = ("Engine: f\nInputVariable: u\n  range: 0 1\n  lock-range: true\n  term: lo Triangle -inf 0.2 0.8\n"
+           "  term: hi Triangle 0.2 0.8 inf\nOutputVariable: p\n  range: 0 1\n  lock-range: true\n"
+           f"  aggregation: {fl_settings[0]}\n  defuzzifier: Centroid 1000\n  default: nan\n  term: a Function {fn_fll}\n"
+           "  term: b Triangle 0.3 0.6 0.9\nRuleBlock: f\n  conjunction: AlgebraicProduct\n  disjunction: AlgebraicSum\n"
+           f"  implication: {fl_settings[1]}\n  activation: General\n  rule: if u is lo then p is a\n"
+           "  rule: if u is hi then p is b\n")
+    xs = np.linspace(0, 1, 21)
+    e = fl.FllImporter().from_string(fll)
+    e.input_variable("u").value = xs
+    e.process()
+    theirs = np.asarray(e.output_variable("p").value, dtype=float)
+    lib = build_c_library(model.ir, tmp_path / "c", "f", flags=("-O2", "-Wall", "-Wextra", "-Werror"))
+    f = casadi_expr.batch_function(model.ir, len(xs), outputs=["f.p"])
+    for backend, got in (("numpy", model.evaluator({"s": xs})["f.p"]), ("C", lib({"s": xs})["f.p"]),
+                         ("CasADi", np.asarray(f(s=xs.reshape(1, -1))["f.p"]).ravel())):
+        ok, diff = _same(np.asarray(got, dtype=float), theirs, 1e-9)
+        assert ok, (backend, diff, got, theirs)

@@ -252,3 +252,12 @@ def test_semiellipse_is_not_nan_at_its_ends() -> None:
     and the membership was NaN there; at (1, 1.438) it rounds above 0 (FuzzyLite's ~3e-8)."""
     assert membership.evaluate("semiellipse", (-0.61, 1.158), np.array([1.158, -0.61])).tolist() == [0.0, 0.0]
     assert 0.0 <= membership.evaluate("semiellipse", (1.0, 1.438), np.array([1.438]))[0] < 1e-7
+
+
+@pytest.mark.parametrize(("kind", "params"), [("semiellipse", (0.0, 2.3e-161)), ("arc", (0.0, 2.6e-171)),
+                                              ("arc", (1e-160, 0.0))])
+def test_a_circle_whose_radius_squared_underflows_is_rejected(kind: str, params: tuple[float, ...]) -> None:
+    """sqrt(r^2) / r is not 1 when r^2 is subnormal (semiellipse(0, 2.3e-161) was 1.004 at its
+    middle, arc(0, 2.6e-171) 0 at its top): the checker refuses the parameters."""
+    problem = membership.KINDS[kind].check(params)
+    assert problem is not None and "underflows" in problem

@@ -889,6 +889,48 @@ def input_scale(inp: ir.FisInput) -> float:
 
 
 @dataclass
+class _Unbounded:
+    """A block whose degrees can leave [0, 1]: ``or = sum`` (or a chain joined by a sum) adds
+    them up, and hamacher's s-norm rounds a hair above 1 (hamacher(1, 0.49) = 1 + 2^-52), so a
+    hedge or norm of one can be NaN or infinite from numbers (seldom of it). ``deps``: per
+    rule, the inputs its degree reads, directly or through the chained terms it reads;
+    ``zeros``: for each such set, 0 that is NaN where one of them is."""
+
+    xs: list[Ref]
+    keys: list[str]
+    deps: list[frozenset[int]]
+    zeros: dict[frozenset[int], Node] = field(default_factory=dict)
+
+    @classmethod
+    def of(cls, step: ir.FisStep, xs: list[Ref], chained: set[tuple[int, int]], join: str) -> _Unbounded | None:
+        if not (step.or_op in ("sum", "hamacher") or chained and join in ("sum", "hamacher")):
+            return None
+        deps: list[frozenset[int]] = []
+        by_term: dict[tuple[int, int], frozenset[int]] = {}  # the inputs behind a chained term so far
+        for r in step.rules:
+            inputs, terms = _reads(r.antecedent)
+            d = frozenset(inputs).union(*(by_term.get(t, frozenset()) for t in terms))
+            deps.append(d)
+            for k, j, _ in r.fuzzy:
+                by_term[(k, j)] = by_term.get((k, j), frozenset()) | d
+        return cls(xs, [inp.key for inp in step.inputs], deps)
+
+
+def _reads(a: ir.Antecedent) -> tuple[set[int], set[tuple[int, int]]]:
+    """The inputs and the chained (output, term) pairs a condition reads."""
+    if isinstance(a, ir.IsIdx):
+        return {a.input}, set()
+    if isinstance(a, ir.IsOut):
+        return set(), {(a.output, a.term)}
+    if isinstance(a, ir.NotA):
+        return _reads(a.arg)
+    if isinstance(a, ir.AndA | ir.OrA):
+        (i1, t1), (i2, t2) = _reads(a.left), _reads(a.right)
+        return i1 | i2, t1 | t2
+    return set(), set()
+
+
+@dataclass
 class _Lowerer:
     model: ir.Model
     names: Namer = field(default_factory=Namer)
@@ -896,8 +938,7 @@ class _Lowerer:
     keyed: list[tuple[str, Ref | Const]] = field(default_factory=list)
     sections: list[Section] = field(default_factory=list)
     ranges: dict[str, tuple[float, float]] = field(default_factory=dict)  # block output key -> its range
-    # The block being lowered, when its degrees can leave [0, 1]: 0, NaN where an input is NaN.
-    zero: Ref | None = None
+    unbounded: _Unbounded | None = None  # the block being lowered, when its degrees can leave [0, 1]
     consts: dict[str, Const] = field(default_factory=dict)  # identifiers bound to a number
 
     def ref(self, key: str) -> Node:
@@ -940,17 +981,28 @@ class _Lowerer:
             m = hedge(h, self.name(binds, hint, m, comment))
         return m
 
-    def activated(self, d: Node, binds: list[Bind], hint: str, comment: str) -> Node:
-        """A rule's degree as it concludes a term: FuzzyLite's ``Activated.degree`` counts NaN
-        as 0, +inf as 1 and -inf as 0. Such degrees come from numbers only where degrees can
-        leave [0, 1] (``or = sum``, or a sum-joined chain, then a hedge or a norm of a degree
-        above 1), and only there is this done; a NaN input still makes it NaN (``zero``)."""
-        if self.zero is None or isinstance(d, Const) and math.isfinite(d.value):
+    def activated(self, d: Node, n: int, binds: list[Bind], hint: str, comment: str) -> Node:
+        """Rule ``n``'s degree ``d`` as it concludes a term: FuzzyLite's ``Activated.degree``
+        counts NaN as 0, +inf as 1 and -inf as 0. Such degrees come from numbers only where
+        degrees can leave [0, 1] (see :class:`_Unbounded`), and only there is this done; where
+        an input the rule reads is NaN, it stays NaN."""
+        u = self.unbounded
+        if u is None or isinstance(d, Const) and math.isfinite(d.value):
             return d
         d = self.name(binds, hint, d, comment)
+        deps = u.deps[n - 1]
+        if deps not in u.zeros:
+            # 0 * x is NaN where x is (numpy, C); CasADi folds 0 * x to 0, so carry says it too.
+            zero: Node = Const(0.0)
+            for i in sorted(deps):
+                zero = fold("add", (zero, Op("mul", (Const(0.0), u.xs[i]))))
+            for i in sorted(deps):
+                zero = Op("carry", (zero, u.xs[i]))
+            names = ", ".join(input_label(u.keys[i]) for i in sorted(deps))
+            u.zeros[deps] = self.name(binds, "zero", zero, f"0, NaN where {names or 'nothing'} is NaN")
         inf = Const(math.inf)
         return _sel(d, "<=", inf, _sel(d, "<", inf, _sel(d, ">", Const(-math.inf), d, Const(0.0)), Const(1.0)),
-                    self.zero)
+                    u.zeros[deps])
 
     def strength(self, a: ir.Antecedent, step: ir.FisStep, mu: Mapping[tuple[int, int], Node],
                  binds: list[Bind], chain: Mapping[tuple[int, int], Node]) -> Node:
@@ -1060,15 +1112,7 @@ class _Lowerer:
         chained = ir.chained_terms(step)
         join = step.aggregation if step.defuzz in ir.MAMDANI else "sum"
         chain: dict[tuple[int, int], Node] = {}
-        self.zero = None
-        if step.or_op == "sum" or chained and join == "sum":
-            # 0 * x is NaN where x is (numpy, C); CasADi folds 0 * x to 0, so carry says it too.
-            zero: Node = Const(0.0)
-            for x in xs:
-                zero = fold("add", (zero, Op("mul", (Const(0.0), x))))
-            for x in xs:
-                zero = Op("carry", (zero, x))
-            self.zero = self.bind(binds, f"zero_{step.name}", zero, f"{where(step.span)}: 0, NaN where an input is NaN")
+        self.unbounded = _Unbounded.of(step, xs, chained, join)
         for n, r in enumerate(step.rules, 1):
             rb: list[Bind] = []
             per_rule.append(rb)
@@ -1092,7 +1136,7 @@ class _Lowerer:
                 if (k, j) in chained:
                     term = f"{input_label(step.outputs[k].key)} is {step.outputs[k].terms[j].ident.name}"
                     d = self.hedged(degrees[-1], hedges, rb, f"h_{step.name}_{n}", f"{text}: hedged degree")
-                    d = self.name(rb, f"h_{step.name}_{n}", self.activated(d, rb, f"h_{step.name}_{n}", text),
+                    d = self.name(rb, f"h_{step.name}_{n}", self.activated(d, n, rb, f"h_{step.name}_{n}", text),
                                   f"{text}: degree of {term}")
                     chain[(k, j)] = d if (k, j) not in chain else self.bind(
                         rb, f"g_{step.name}", snorm(join, chain[(k, j)], d), f"{text}: degree of {term} so far")
@@ -1156,8 +1200,8 @@ class _Lowerer:
                     w = self.hedged(w0, hedges, binds, f"h_{step.name}_{n}", f"{where(r.span)}: hedged degree")
                     if takes is not None:
                         w = _sel(takes[n - 1], ">", Const(0.0), w, Const(0.0))
-                if hedges or self.zero is not None:
-                    w = self.activated(w, binds, f"w_{step.name}_{n}_{c + 1}", f"{where(r.span)}: hedged degree")
+                if hedges or self.unbounded is not None:
+                    w = self.activated(w, n, binds, f"w_{step.name}_{n}_{c + 1}", f"{where(r.span)}: hedged degree")
                     w = self.name(binds, f"w_{step.name}_{n}_{c + 1}", w, f"{where(r.span)}: hedged degree")
                 v = self.named(binds, f"c_{step.name}_{n}", self.expr(value),
                                f"{where(r.span)}: rule {n}'s value of {input_label(step.outputs[k].key)}",
@@ -1214,7 +1258,7 @@ class _Lowerer:
                     d = self.hedged(w, hedges, binds, f"h_{step.name}_{n}", f"{texts[n - 1]}: hedged degree")
                     if hedges and takes is not None:
                         d = _sel(takes[n - 1], ">", Const(0.0), d, Const(0.0))
-                    d = self.activated(d, binds, f"h_{step.name}_{n}", f"{texts[n - 1]}: hedged degree")
+                    d = self.activated(d, n, binds, f"h_{step.name}_{n}", f"{texts[n - 1]}: hedged degree")
                     out.append((j, d, None if takes is None else takes[n - 1]))
         return out
 
@@ -1260,12 +1304,7 @@ class _Lowerer:
             # FuzzyLite's integration grid: the midpoints of `res` equal cells of the range.
             ys = grid(out.lo, out.hi, res)
             y_ref = Ref("$y")
-            # Degrees stay in [0, 1] unless `or = sum` or a sum-joined chain adds them up (then
-            # `zero` is set); only within [0, 1] does every t-norm give 0 for a term value of 0
-            # (bounded(2, 0) = 1, einstein(2, 0) = 0 / 0), so that the cells where a rule's term
-            # is 0 can be skipped.
-            sparse = self.zero is None
-            tables, degrees = [], []
+            raw, degrees = [], []
             for j, d, _ in self.grouped(step, k, ws, takes, texts, binds):
                 mf = out.terms[j].mf
                 if mf.expr is not None:  # fn(EXPR): FuzzyLite's Function, its value as it is
@@ -1273,7 +1312,15 @@ class _Lowerer:
                     node = node if mf.height == 1.0 else Op("mul", (Const(mf.height), node))
                 else:
                     node = membership_node(mf.kind, mf.params, y_ref, out.lo, out.hi, height=mf.height)
-                t = np.broadcast_to(np.asarray(eval_node(node, {"$y": ys}), dtype=float), ys.shape)
+                raw.append(np.broadcast_to(np.asarray(eval_node(node, {"$y": ys}), dtype=float), ys.shape))
+                degrees.append(self.name(binds, f"d_{out.key}", d, f"{where(out.span)}: a rule's degree"))
+            # Only for degrees and term values within [0, 1] (not _Unbounded; a function term
+            # may leave it) is a cut at degree 0 empty and every t-norm 0 where the term is 0
+            # (bounded(2, 0) = 1, einstein(2, 0) = 0 / 0, min(0, -0.3) = -0.3), so that rules of
+            # degree 0 and the cells where a term is 0 can be skipped.
+            sparse = self.unbounded is None and all(bool(np.all((t >= 0.0) & (t <= 1.0))) for t in raw)
+            tables = []
+            for t in raw:
                 if sparse:
                     # Subnormal values (a Gaussian's far tail) are flushed to 0: they change no
                     # sum a defuzzifier forms by a bit, and arithmetic on them is ~100x slower.
@@ -1283,7 +1330,6 @@ class _Lowerer:
                 else:
                     i0, i1 = 0, res
                 tables.append((i0, tuple(float(v) for v in t[i0:i1])))
-                degrees.append(self.name(binds, f"d_{out.key}", d, f"{where(out.span)}: a rule's degree"))
             if not degrees:
                 self.output(binds, out, Const(out.default), "no rule concludes it: its default")
                 continue

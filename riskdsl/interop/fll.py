@@ -752,7 +752,8 @@ def _activation(ln: _Line | None, issues: Issues) -> ir.Activation:
 def _check_grouping(engine: Engine, blocks: list[Block], variables: dict[str, _Var], issues: Issues) -> None:
     """FuzzyLite 8 joins the activations of rules that conclude the same term of a weighted
     output before it weighs it: with the output's aggregation (none: their sum). riskdsl weighs
-    every rule on its own, which is the same for a sum of Takagi-Sugeno terms only."""
+    every Takagi-Sugeno rule on its own, the same for a sum, and adds a Tsukamoto term's
+    degrees, as that sum does: any other aggregation does not map."""
     for k, out in enumerate(engine.outputs):
         if out.kind == "mamdani":
             continue
@@ -763,16 +764,14 @@ def _check_grouping(engine: Engine, blocks: list[Block], variables: dict[str, _V
                     if o == k:
                         counts.setdefault(j, []).append(r.span)
         twice = next(((j, spans) for j, spans in counts.items() if len(spans) > 1), None)
-        if twice is None or (out.kind == "tsk" and out.aggregation == "sum"):
+        if twice is None or out.aggregation == "sum":
             continue
         lines = ", ".join(str(s.line) for s in twice[1] if s)
-        agg = out.section_agg if hasattr(out, "section_agg") else None
         issues.error(out.span, f"output variable '{out.name}': FuzzyLite joins the rules that conclude "
-                     f"'{out.name} is {out.term_names()[twice[0]]}' (lines {lines}) before weighing "
-                     + ("them by the inverse of their joined degree (Tsukamoto)" if out.kind == "tsukamoto" else
-                        f"them, with the aggregation {out.aggregation}")
-                     + "; riskdsl weighs each rule on its own (not mapped)")
-        del agg
+                     f"'{out.name} is {out.term_names()[twice[0]]}' (lines {lines}) before weighing them, with "
+                     f"the aggregation {out.aggregation}; riskdsl "
+                     + ("adds their degrees (aggregation: none)" if out.kind == "tsukamoto" else
+                        "weighs each rule on its own") + " (not mapped)")
 
 
 class _RuleParser:

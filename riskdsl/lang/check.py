@@ -496,10 +496,11 @@ class _Checker:
                     return ir.Always(a.span)
                 terms, what = known, "output"
             else:
-                both = names + out_names
-                hint = did_you_mean(a.input.name, both) or (
-                    f"; the block's inputs are {', '.join(names)}" if names else "; the block has no inputs")
-                self.error(a.input.span, f"unknown input '{a.input.name}'{hint}")
+                readable = [o for o, terms in outputs if terms is not None]  # outputs a condition may read
+                hint = did_you_mean(a.input.name, names + readable)
+                sort = "input or output" if hint and hint[len("; did you mean '"):-2] in readable else "input"
+                hint = hint or (f"; the block's inputs are {', '.join(names)}" if names else "; the block has no inputs")
+                self.error(a.input.span, f"unknown {sort} '{a.input.name}'{hint}")
                 return ir.Always(a.span)
             ok = True
             for h in a.hedges:
@@ -587,20 +588,24 @@ class _Checker:
             if o.ident.name in [x.key.split(".", 1)[1] for x in outputs] or o.ident.name in local:
                 self.error(o.ident.span, f"'{o.ident.name}' is already a name in fis '{name}'")
                 continue
-            is_mf = [_is_membership(t.value) for t in o.terms]
-            fuzzy = mamdani or bool(is_mf) and is_mf[0]
             skipped: set[str] = set()  # terms reported as of the wrong sort: no cascade of unknown terms
+            sorted_terms = o.terms  # the terms whose sort (value or membership) says the output's
             if not mamdani:
-                odd = next((t for t, m in zip(o.terms, is_mf) if m != fuzzy), None)
-                if odd is not None and isinstance(odd.value, ir.Call) and odd.value.fn == "fn":
-                    self.fn_outside_mamdani(odd.value.span, name, defuzz)
-                    skipped = {t.ident.name for t, m in zip(o.terms, is_mf) if m != fuzzy}
-                elif odd is not None:
+                for t in o.terms:
+                    if isinstance(t.value, ir.Call) and t.value.fn == "fn":
+                        self.fn_outside_mamdani(t.value.span, name, defuzz)
+                        skipped.add(t.ident.name)
+                sorted_terms = tuple(t for t in o.terms if t.ident.name not in skipped)
+            is_mf = [_is_membership(t.value) for t in sorted_terms]
+            fuzzy = mamdani or bool(is_mf) and is_mf[0]
+            if not mamdani:
+                odd = next((t for t, m in zip(sorted_terms, is_mf) if m != fuzzy), None)
+                if odd is not None:
                     sorts = ("a membership function", "a value") if fuzzy else ("a value", "a membership function")
                     self.error(odd.value.span, f"output '{o.ident.name}' mixes values and membership terms: "
-                               f"'{o.terms[0].ident.name}' is {sorts[0]} and '{odd.ident.name}' {sorts[1]}; an "
+                               f"'{sorted_terms[0].ident.name}' is {sorts[0]} and '{odd.ident.name}' {sorts[1]}; an "
                                "output's terms are all values (Takagi-Sugeno) or all membership functions (Tsukamoto)")
-                    skipped = {t.ident.name for t, m in zip(o.terms, is_mf) if m != fuzzy}
+                    skipped |= {t.ident.name for t, m in zip(sorted_terms, is_mf) if m != fuzzy}
                 if first_kind is None:
                     first_kind = (fuzzy, o)
                 elif first_kind[0] != fuzzy:
@@ -611,7 +616,7 @@ class _Checker:
             key = f"{name}.{o.ident.name}"
             default = o.lo if o.default is None else o.default
             if fuzzy:
-                mfs = self.output_memberships(o, name, defuzz, mamdani)
+                mfs = self.output_memberships(o, name, defuzz, mamdani, int(ops["resolution"]))  # type: ignore[call-overload]
                 skipped |= {t.ident.name for t in o.terms if t.ident.name not in {m.ident.name for m in mfs}}
                 outputs.append(ir.FisOutput(key, o.lo, o.hi, default, o.span, mfs, o.clip))
                 out_terms.append({})
@@ -629,10 +634,6 @@ class _Checker:
                     if isinstance(t.value, ir.Call) and t.value.fn in membership.KINDS:  # with an expression
                         self.error(t.value.span, f"the membership function '{t.value.fn}' takes numbers only, as "
                                    f"'{t.value.fn}({', '.join(membership.KINDS[t.value.fn].params)})'")
-                        terms[t.ident.name] = ir.Num(math.nan, t.value.span)
-                        continue
-                    if isinstance(t.value, ir.Call) and t.value.fn == "fn":
-                        self.fn_outside_mamdani(t.value.span, name, defuzz)
                         terms[t.ident.name] = ir.Num(math.nan, t.value.span)
                         continue
                     # A value may read the outputs declared before its own (FuzzyLite defuzzifies
@@ -705,13 +706,14 @@ class _Checker:
         self.check_rules_present(d.rules, d.ident.span, name)
         self.steps.append((self.fis_step(name, inputs, tuple(outputs), tuple(rules), ops, d.span), reads))
 
-    def output_memberships(self, o: ir.OutputDecl, block: str, defuzz: str, mamdani: bool) -> tuple[ir.TermDecl, ...]:
+    def output_memberships(self, o: ir.OutputDecl, block: str, defuzz: str, mamdani: bool,
+                           resolution: int) -> tuple[ir.TermDecl, ...]:
         """The membership terms of a Mamdani or Tsukamoto output (reported: values among them,
         and, for Tsukamoto, kinds without an inverse)."""
         out: list[ir.TermDecl] = []
         for t in o.terms:
             if mamdani and isinstance(t.value, ir.Call) and t.value.fn == "fn":
-                fn = self.function_term(t.value, o)
+                fn = self.function_term(t.value, o, resolution)
                 if fn is not None:
                     height = 1.0 if t.height is None else t.height
                     out.append(ir.TermDecl(t.ident, ir.Membership("fn", (), t.value.span, height, fn), t.span,
@@ -740,9 +742,10 @@ class _Checker:
         self.error(span, f"a function term 'fn(EXPR)' is a term of a Mamdani output (defuzz = centroid, bisector, "
                    f"mom, som or lom), and fis '{block}' has defuzz = {defuzz}")
 
-    def function_term(self, call: ir.Call, o: ir.OutputDecl) -> ir.Expr | None:
+    def function_term(self, call: ir.Call, o: ir.OutputDecl, resolution: int) -> ir.Expr | None:
         """A Mamdani output's ``fn(EXPR)`` term (FuzzyLite's Function): EXPR resolved, reading
-        the output's own value (as ``Var("$y")``) and numbers; None when it is an error."""
+        the output's own value (as ``Var("$y")``) and numbers, and a number at every point the
+        output is sampled at; None when it is an error."""
         if len(call.args) != 1:
             self.error(call.span, f"'fn' takes one expression, the membership as a function of "
                        f"'{o.ident.name}', got {len(call.args)} arguments")
@@ -756,7 +759,23 @@ class _Checker:
             return None
         errors = sum(d.severity == "error" for d in self.diags)
         expr = self.resolve(call.args[0], set(), {o.ident.name: "$y"})
-        return expr if sum(d.severity == "error" for d in self.diags) == errors else None
+        if sum(d.severity == "error" for d in self.diags) != errors or not o.lo < o.hi:
+            return None
+        # No term is NaN at a number: CasADi's min and max drop NaN. (Values outside [0, 1] are
+        # kept, as FuzzyLite keeps them: its own terms/function example dips below 0.)
+        from riskdsl.compile.lower import Ref, eval_node, expr_node, grid  # compile reads lang, not the reverse
+
+        ys = grid(o.lo, o.hi, resolution)
+        with np.errstate(all="ignore"):
+            values = np.broadcast_to(np.asarray(eval_node(expr_node(expr, lambda key: Ref("$y")), {"$y": ys}), dtype=float),
+                                     ys.shape)
+        bad = np.flatnonzero(~np.isfinite(values))
+        if bad.size:
+            i = int(bad[0])
+            self.error(call.span, f"function term of output '{o.ident.name}' must be a number where the output is "
+                       f"sampled, but it is {values[i]:g} at {o.ident.name} = {ys[i]:g}")
+            return None
+        return expr
 
     def check_rules_present(self, rules: Iterable[ir.Rule], span: Span, what: str) -> None:
         if not list(rules):

@@ -10,6 +10,7 @@ every output that depends on it NaN instead of silently looking safe.
 from __future__ import annotations
 
 import math
+import sys
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -122,8 +123,8 @@ def _apart(what: str, circle: bool = False) -> Callable[[tuple[float, ...]], str
         r = p[1] - p[0]
         if not math.isfinite(r * r):
             return f"{what} are too far apart: ({_fmt(p[1])} - {_fmt(p[0])})^2 overflows"
-        if circle and r * r == 0.0:
-            return f"{what} are too close: ({_fmt(p[1])} - {_fmt(p[0])})^2 underflows to 0"
+        if circle and abs(r * r) < sys.float_info.min:  # subnormal: sqrt(r^2) / r is not 1
+            return f"{what} are too close: ({_fmt(p[1])} - {_fmt(p[0])})^2 underflows"
         return None
 
     return check
@@ -135,8 +136,8 @@ def _semiellipse_check(p: tuple[float, ...]) -> str | None:
     r = (p[1] - p[0]) / 2.0
     if not math.isfinite(r * r):
         return f"start and end are too far apart: the radius {_fmt(r)} squared overflows"
-    if r * r == 0.0:
-        return f"start and end are too close: the radius {_fmt(r)} squared underflows to 0"
+    if r * r < sys.float_info.min:  # subnormal: the middle's sqrt(r^2) / r is not 1
+        return f"start and end are too close: the radius {_fmt(r)} squared underflows"
     return None
 
 
