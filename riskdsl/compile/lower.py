@@ -1112,6 +1112,7 @@ class _Lowerer:
         chained = ir.chained_terms(step)
         join = step.aggregation if step.defuzz in ir.MAMDANI else "sum"
         chain: dict[tuple[int, int], Node] = {}
+        concluded: dict[tuple[int, int], Node] = {}  # (rule, output) -> a chained conclusion's degree
         self.unbounded = _Unbounded.of(step, xs, chained, join)
         for n, r in enumerate(step.rules, 1):
             rb: list[Bind] = []
@@ -1138,6 +1139,7 @@ class _Lowerer:
                     d = self.hedged(degrees[-1], hedges, rb, f"h_{step.name}_{n}", f"{text}: hedged degree")
                     d = self.name(rb, f"h_{step.name}_{n}", self.activated(d, n, rb, f"h_{step.name}_{n}", text),
                                   f"{text}: degree of {term}")
+                    concluded[(n, k)] = d
                     chain[(k, j)] = d if (k, j) not in chain else self.bind(
                         rb, f"g_{step.name}", snorm(join, chain[(k, j)], d), f"{text}: degree of {term} so far")
         takes: list[Node] | None = None
@@ -1154,9 +1156,9 @@ class _Lowerer:
             for rb in per_rule:
                 binds.extend(rb)
             if step.defuzz in ir.MAMDANI:
-                self.mamdani(step, ws, takes, texts, binds)
+                self.mamdani(step, ws, takes, texts, binds, concluded)
             else:
-                self.tsukamoto(step, ws, takes, texts, binds)
+                self.tsukamoto(step, ws, takes, texts, binds, concluded)
         else:
             self.sugeno(step, ws, takes, per_rule, binds)
         ops = f"and={step.and_op}, or={step.or_op}, defuzz={step.defuzz}"
@@ -1247,14 +1249,16 @@ class _Lowerer:
             finish(k)
 
     def grouped(self, step: ir.FisStep, k: int, ws: list[Ref | Const], takes: list[Node] | None, texts: list[str],
-                binds: list[Bind]) -> list[tuple[int, Node, Node | None]]:
+                binds: list[Bind], concluded: Mapping[tuple[int, int], Node]) -> list[tuple[int, Node, Node | None]]:
         """Output ``k``'s (term, degree, whether the rule takes part) per rule concluding it, the
         consequent's hedges applied to the degree of each rule that takes part (``takes``; None:
-        every rule does)."""
+        every rule does); ``concluded``: the degrees chaining has computed already."""
         out = []
         for n, (r, w) in enumerate(zip(step.rules, ws), 1):
             for kk, j, hedges in r.fuzzy:
-                if kk == k:
+                if kk == k and (n, k) in concluded:  # a chained term: General activation
+                    out.append((j, concluded[(n, k)], None))
+                elif kk == k:
                     d = self.hedged(w, hedges, binds, f"h_{step.name}_{n}", f"{texts[n - 1]}: hedged degree")
                     if hedges and takes is not None:
                         d = _sel(takes[n - 1], ">", Const(0.0), d, Const(0.0))
@@ -1263,13 +1267,13 @@ class _Lowerer:
         return out
 
     def tsukamoto(self, step: ir.FisStep, ws: list[Ref | Const], takes: list[Node] | None, texts: list[str],
-                  binds: list[Bind]) -> None:
+                  binds: list[Bind], concluded: Mapping[tuple[int, int], Node]) -> None:
         """Tsukamoto outputs: rules concluding the same term add their degrees (FuzzyLite groups
         them), the term's inverse at that degree is the value, weighted by it."""
         for k, out in enumerate(step.outputs):
             groups: dict[int, Node] = {}
             present: dict[int, Node | None] = {}  # whether a rule of the group takes part (None: all do)
-            for j, d, take in self.grouped(step, k, ws, takes, texts, binds):
+            for j, d, take in self.grouped(step, k, ws, takes, texts, binds, concluded):
                 groups[j] = d if j not in groups else fold("add", (groups[j], d))
                 present[j] = take if j not in present or take is None else fold("max", (present[j], take))  # type: ignore[arg-type]
             num: Node = Const(0.0)
@@ -1297,7 +1301,7 @@ class _Lowerer:
             self.output(binds, out, Op("fill", (y, den_), (out.default,)), how)
 
     def mamdani(self, step: ir.FisStep, ws: list[Ref | Const], takes: list[Node] | None, texts: list[str],
-                binds: list[Bind]) -> None:
+                binds: list[Bind], concluded: Mapping[tuple[int, int], Node]) -> None:
         """Mamdani outputs: see :class:`Mamdani`; the default where no rule fires."""
         res = step.resolution
         for k, out in enumerate(step.outputs):
@@ -1305,7 +1309,7 @@ class _Lowerer:
             ys = grid(out.lo, out.hi, res)
             y_ref = Ref("$y")
             raw, degrees = [], []
-            for j, d, _ in self.grouped(step, k, ws, takes, texts, binds):
+            for j, d, _ in self.grouped(step, k, ws, takes, texts, binds, concluded):
                 mf = out.terms[j].mf
                 if mf.expr is not None:  # fn(EXPR): FuzzyLite's Function, its value as it is
                     node = expr_node(mf.expr, lambda key: y_ref)
