@@ -298,7 +298,10 @@ class _Checker:
             seen[t.ident.name] = t
             kind = membership.KINDS.get(t.mf.kind)
             if kind is None and t.mf.expr is None:
-                self.error(t.mf.span, f"unknown membership function '{t.mf.kind}'{did_you_mean(t.mf.kind, membership.KINDS)}")
+                hint = ("; a function term 'fn(EXPR)' is a term of a Mamdani output: the terms of inputs and scales are "
+                        "membership functions with numbers as parameters") if t.mf.kind == "fn" else \
+                    did_you_mean(t.mf.kind, membership.KINDS)
+                self.error(t.mf.span, f"unknown membership function '{t.mf.kind}'{hint}")
                 continue
             if not 0.0 <= t.mf.height <= 1.0:
                 self.error(t.height_span or t.mf.span, f"height of term '{t.ident.name}' must be in [0, 1], "

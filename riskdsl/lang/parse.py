@@ -172,6 +172,9 @@ def _syntax_error(file: str, text: str, err: UnexpectedInput) -> RiskSyntaxError
         if (prev is not None and prev.type == "NAME" and str(prev) in _DECL_WORDS
                 and "RBRACE" in replay.accepts_before_prev):  # type: ignore[union-attr]
             msg += f" (is a '}}' missing before '{prev}' on line {prev.line}?)"
+        elif any(str(a) == "fn" and str(b) == "(" for a, b in zip(recent[-4:-1], recent[-3:-1])):
+            msg += ("; a function term 'fn(EXPR)' is a term of a Mamdani output: the terms of inputs and scales are "
+                    "membership functions with numbers as parameters")
         return RiskSyntaxError([Diagnostic("error", msg, _tok_span(file, tok))])
     assert isinstance(err, UnexpectedCharacters)
     ch = text[err.pos_in_stream] if err.pos_in_stream < len(text) else "?"
