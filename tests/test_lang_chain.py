@@ -458,3 +458,33 @@ fis f {{
                          ("CasADi", np.asarray(f(s=xs.reshape(1, -1))["f.p"]).ravel())):
         ok, diff = _same(np.asarray(got, dtype=float), theirs, 1e-9)
         assert ok, (backend, diff, got, theirs)
+
+
+def test_a_mamdani_output_of_constant_degrees_in_every_backend(tmp_path: Path) -> None:
+    """Degrees known when compiling (an input bound to 0 / 0): the output is computed then, so
+    CasADi's unrolled set cannot drop the NaN (it gave 0 where the others give NaN; predates
+    this session, found by the reviewer); the other block is evaluated as usual."""
+    model = _load(tmp_path, "b", """signal s
+fis m {
+  defuzz = bisector
+  input x [0, 1] = 0 / 0 { lo = lshoulder(0.2, 0.8) }
+  output p [0, 1] { a = tri(0, 0.5, 1) }
+  rules { x is lo => p is a }
+}
+fis n {
+  defuzz = bisector
+  input x [0, 1] = s { lo = lshoulder(0.2, 0.8) }
+  output p [0, 1] { a = tri(0, 0.5, 1) }
+  rules { x is lo => p is a }
+}
+""")
+    s = np.array([0.1, math.nan])
+    want = {"m.p": np.array([math.nan, math.nan]), "n.p": np.array([0.4995, math.nan])}
+    f = casadi_expr.batch_function(model.ir, len(s), outputs=list(want))
+    ca = f(s=s.reshape(1, -1))
+    lib = build_c_library(model.ir, tmp_path / "c", "b", flags=("-O2", "-Wall", "-Wextra", "-Werror"))
+    for backend, got in (("numpy", model.evaluator({"s": s})), ("C", lib({"s": s})),
+                         ("CasADi", {k: np.asarray(ca[k]).ravel() for k in want})):
+        for k, w in want.items():
+            ok, diff = _same(np.asarray(got[k], dtype=float), w, 1e-12)
+            assert ok, (backend, k, got[k])

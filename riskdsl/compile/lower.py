@@ -896,13 +896,13 @@ class _Unbounded:
     rule, the inputs its degree reads, directly or through the chained terms it reads;
     ``zeros``: for each such set, 0 that is NaN where one of them is."""
 
-    xs: list[Ref]
+    xs: list[Ref | Const]
     keys: list[str]
     deps: list[frozenset[int]]
     zeros: dict[frozenset[int], Node] = field(default_factory=dict)
 
     @classmethod
-    def of(cls, step: ir.FisStep, xs: list[Ref], chained: set[tuple[int, int]], join: str) -> _Unbounded | None:
+    def of(cls, step: ir.FisStep, xs: list[Ref | Const], chained: set[tuple[int, int]], join: str) -> _Unbounded | None:
         if not (step.or_op in ("sum", "hamacher") or chained and join in ("sum", "hamacher")):
             return None
         deps: list[frozenset[int]] = []
@@ -950,7 +950,9 @@ class _Lowerer:
     def expr(self, e: ir.Expr) -> Node:
         return expr_node(e, self.ref)
 
-    def bind(self, binds: list[Bind], hint: str, node: Node, comment: str, key: str | None = None) -> Ref:
+    def bind(self, binds: list[Bind], hint: str, node: Node, comment: str, key: str | None = None) -> Ref | Const:
+        """``name = node`` (defined even when it is a number: ``key``'s readers, explanations);
+        what reads it: the name, or the number it is."""
         name = self.names(hint)
         node = refold(node)
         if isinstance(node, Const):
@@ -959,7 +961,7 @@ class _Lowerer:
         if key is not None:
             self.idents[key] = name
             self.keyed.append((key, Ref(name)))
-        return Ref(name)
+        return self.consts.get(name, Ref(name))
 
     def named(self, binds: list[Bind], hint: str, node: Node, comment: str, key: str) -> Ref | Const:
         """``node`` under ``key``: bound to a new name unless it is a name or a number."""
@@ -1079,7 +1081,7 @@ class _Lowerer:
 
     def fis(self, step: ir.FisStep) -> None:
         binds: list[Bind] = []
-        xs: list[Ref] = []
+        xs: list[Ref | Const] = []
         scales = [input_scale(inp) for inp in step.inputs]
         for inp, scale in zip(step.inputs, scales):
             b = inp.binding
@@ -1344,8 +1346,13 @@ class _Lowerer:
             for d in degrees[1:]:
                 total = fold("add", (total, d))
             den = self.name(binds, f"den_{out.key}", total, f"{where(out.span)}: sum of the degrees")
-            fuzzy = self.bind(binds, f"f_{out.key}", Op("mamdani", tuple(degrees), (spec,)),
-                              f"{where(out.span)}: {step.defuzz} of the aggregated set over {res} points")
+            what = f"{where(out.span)}: {step.defuzz} of the aggregated set over {res} points"
+            if all(isinstance(d, Const) for d in degrees):  # known when compiling: no backend's loop
+                # meets constants (CasADi's unrolled set dropped a constant NaN degree: 0, not NaN)
+                value = np.asarray(eval_node(Op("mamdani", tuple(degrees), (spec,)), {}), dtype=float)
+                fuzzy: Node = Const(float(value.reshape(-1)[0]))
+            else:
+                fuzzy = self.bind(binds, f"f_{out.key}", Op("mamdani", tuple(degrees), (spec,)), what)
             self.output(binds, out, Op("fill", (fuzzy, den), (out.default,)),
                         f"{step.defuzz} (default {out.default:g} where the set is empty)")
 
