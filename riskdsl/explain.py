@@ -324,14 +324,14 @@ def _expr_text(e: ir.Expr) -> str:
 
 
 def _antecedent_text(a: ir.Antecedent, step: ir.FisStep, names: list[str], top: bool = True) -> str:
-    if isinstance(a, ir.IsIdx):
-        term = step.inputs[a.input].terms[a.term].ident.name
+    if isinstance(a, ir.IsIdx | ir.IsOut):
+        if isinstance(a, ir.IsIdx):
+            name, terms = names[a.input], step.inputs[a.input].terms
+        else:
+            out = step.outputs[a.output]
+            name, terms = _short(out.key, step.name), out.terms
         hedges = "".join(f"{h} " for h in a.hedges)
-        return f"{names[a.input]} is {'not ' if a.negated else ''}{hedges}{term}"
-    if isinstance(a, ir.IsOut):
-        out = step.outputs[a.output]
-        hedges = "".join(f"{h} " for h in a.hedges)
-        return f"{out.key.split('.', 1)[-1]} is {'not ' if a.negated else ''}{hedges}{out.terms[a.term].ident.name}"
+        return f"{name} is {'not ' if a.negated else ''}{hedges}{terms[a.term].ident.name}"
     if isinstance(a, ir.Always):
         return "always"
     if isinstance(a, ir.NotA):

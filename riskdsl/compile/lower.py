@@ -537,14 +537,10 @@ def input_label(key: str) -> str:
 
 
 def ante_text(a: ir.Antecedent, step: ir.FisStep) -> str:
-    if isinstance(a, ir.IsIdx):
-        inp = step.inputs[a.input]
+    if isinstance(a, ir.IsIdx | ir.IsOut):
+        var = step.inputs[a.input] if isinstance(a, ir.IsIdx) else step.outputs[a.output]
         hedges = "".join(f"{h} " for h in a.hedges)
-        return f"{input_label(inp.key)} is {'not ' * a.negated}{hedges}{inp.terms[a.term].ident.name}"
-    if isinstance(a, ir.IsOut):
-        out = step.outputs[a.output]
-        hedges = "".join(f"{h} " for h in a.hedges)
-        return f"{input_label(out.key)} is {'not ' * a.negated}{hedges}{out.terms[a.term].ident.name}"
+        return f"{input_label(var.key)} is {'not ' * a.negated}{hedges}{var.terms[a.term].ident.name}"
     if isinstance(a, ir.Always):
         return "always"
     if isinstance(a, ir.NotA):
@@ -908,26 +904,13 @@ class _Unbounded:
         deps: list[frozenset[int]] = []
         by_term: dict[tuple[int, int], frozenset[int]] = {}  # the inputs behind a chained term so far
         for r in step.rules:
-            inputs, terms = _reads(r.antecedent)
-            d = frozenset(inputs).union(*(by_term.get(t, frozenset()) for t in terms))
+            props = list(ir.propositions(r.antecedent))
+            d = frozenset(p.input for p in props if isinstance(p, ir.IsIdx)).union(
+                *(by_term.get((p.output, p.term), frozenset()) for p in props if isinstance(p, ir.IsOut)))
             deps.append(d)
             for k, j, _ in r.fuzzy:
                 by_term[(k, j)] = by_term.get((k, j), frozenset()) | d
         return cls(xs, [inp.key for inp in step.inputs], deps)
-
-
-def _reads(a: ir.Antecedent) -> tuple[set[int], set[tuple[int, int]]]:
-    """The inputs and the chained (output, term) pairs a condition reads."""
-    if isinstance(a, ir.IsIdx):
-        return {a.input}, set()
-    if isinstance(a, ir.IsOut):
-        return set(), {(a.output, a.term)}
-    if isinstance(a, ir.NotA):
-        return _reads(a.arg)
-    if isinstance(a, ir.AndA | ir.OrA):
-        (i1, t1), (i2, t2) = _reads(a.left), _reads(a.right)
-        return i1 | i2, t1 | t2
-    return set(), set()
 
 
 @dataclass

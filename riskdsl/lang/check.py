@@ -43,7 +43,7 @@ FUNCTIONS: dict[str, int | None] = {
     # comparisons, 1 or 0 (FuzzyLite's Function terms have them), NaN when either side is NaN
     "lt": 2, "le": 2, "gt": 2, "ge": 2, "eq": 2, "neq": 2,
 }
-COMPARISONS = {"lt": "<", "le": "<=", "gt": ">", "ge": ">=", "eq": "==", "neq": "!="}
+COMPARISONS = ("lt", "le", "gt", "ge", "eq", "neq")  # their values have no unit
 AGGREGATES = ("mean", "max", "min")
 
 DEFAULT_SIGNAL_RANGE = (0.0, 10.0)

@@ -26,7 +26,7 @@ __all__ = [
     "IsIdx", "IsOut", "IsTerm", "LetDecl", "LetStep", "MatrixDecl", "MatrixRow", "Membership", "Model", "Module",
     "Name", "Neg", "NotA", "Num", "ObjectiveDecl", "OrA", "OutputDecl", "OutTermDecl",
     "ParamDecl", "RequireDecl", "RiskDecl", "RiskStep", "Rule", "ScaleDecl", "Setting", "SignalDecl", "Span",
-    "Step", "TermDecl", "UseDecl", "Var", "chained_terms", "expr_vars", "used_terms", "TNORMS", "SNORMS", "DEFUZZIFIERS", "MAMDANI",
+    "Step", "TermDecl", "UseDecl", "Var", "chained_terms", "expr_vars", "propositions", "used_terms", "TNORMS", "SNORMS", "DEFUZZIFIERS", "MAMDANI",
 ]
 
 
@@ -672,37 +672,22 @@ def expr_vars(e: Expr) -> Iterator[Var]:
             yield from expr_vars(a)
 
 
+def propositions(a: Antecedent) -> Iterator[IsIdx | IsOut]:
+    """The propositions (``x is t``, ``output is t``) of a resolved condition, left to right."""
+    if isinstance(a, IsIdx | IsOut):
+        yield a
+    elif isinstance(a, NotA):
+        yield from propositions(a.arg)
+    elif isinstance(a, AndA | OrA):
+        yield from propositions(a.left)
+        yield from propositions(a.right)
+
+
 def chained_terms(step: FisStep) -> set[tuple[int, int]]:
     """The (output, term) pairs the conditions of ``step``'s rules read (:class:`IsOut`)."""
-    out: set[tuple[int, int]] = set()
-
-    def walk(a: Antecedent) -> None:
-        if isinstance(a, IsOut):
-            out.add((a.output, a.term))
-        elif isinstance(a, NotA):
-            walk(a.arg)
-        elif isinstance(a, AndA | OrA):
-            walk(a.left)
-            walk(a.right)
-
-    for r in step.rules:
-        walk(r.antecedent)
-    return out
+    return {(p.output, p.term) for r in step.rules for p in propositions(r.antecedent) if isinstance(p, IsOut)}
 
 
 def used_terms(step: FisStep) -> list[tuple[int, int]]:
     """The (input, term) pairs the rules of ``step`` read, sorted: what a backend must evaluate."""
-    out: set[tuple[int, int]] = set()
-
-    def walk(a: Antecedent) -> None:
-        if isinstance(a, IsIdx):
-            out.add((a.input, a.term))
-        elif isinstance(a, NotA):
-            walk(a.arg)
-        elif isinstance(a, AndA | OrA):
-            walk(a.left)
-            walk(a.right)
-
-    for r in step.rules:
-        walk(r.antecedent)
-    return sorted(out)
+    return sorted({(p.input, p.term) for r in step.rules for p in propositions(r.antecedent) if isinstance(p, IsIdx)})
