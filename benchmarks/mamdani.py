@@ -22,14 +22,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import statistics
 import sys
 import tempfile
-import time
-from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+from evaluator import median_s  # benchmarks/, this script's folder, is on sys.path
 
 ROOT = Path(__file__).resolve().parents[1]
 FLOOR = 3.0  # numpy / pyfuzzylite on 100k points (issue 12)
@@ -37,15 +35,6 @@ ENGINES = ("mamdani/simple_dimmer", "mamdani/matlab/tipper", "mamdani/matlab/mam
            "mamdani/octave/investment_portfolio",
            # chaining: rules read the degrees earlier rules gave an output's terms
            "mamdani/simple_dimmer_chained", "mamdani/laundry")
-
-
-def median_s(fn: Callable[[], object], repeat: int) -> float:
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
 
 
 def run(name: str, points: int, repeat: int, work: Path) -> dict[str, float | str]:
